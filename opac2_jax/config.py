@@ -1,0 +1,184 @@
+"""Run configuration: the paper's defaults written once, with the per-environment overrides.
+
+Sources: Table 1 and Appendix B of the paper (shared hyperparameters, learning rates, Doggo β,
+which OPAC² policies have a state-dependent std), and Markowitz et al. 2023 for the Point/Car β
+(spec §11.1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import pathlib
+from typing import Literal, Optional
+
+ALGOS = ("opac2", "sac", "td3")
+ROBOTS = ("Point", "Car", "Doggo")
+TASKS = ("Goal2", "Button2", "Push2")
+ENV_NAMES = tuple(r + t for r in ROBOTS for t in TASKS)
+
+# Reward-penalty weight β of r = i - β c (Markowitz et al. 2023 for Point/Car; paper Table 2 for Doggo).
+BETA = {
+    "PointGoal2": 0.075, "CarGoal2": 0.075,
+    "PointButton2": 0.05, "CarButton2": 0.05,
+    "PointPush2": 0.025, "CarPush2": 0.025,
+    "DoggoGoal2": 0.025, "DoggoButton2": 0.0125, "DoggoPush2": 0.00625,
+}
+
+
+def learning_rate(env: str) -> float:
+    """Appendix B: 1e-4 for Point and Car, 5e-5 for every Doggo experiment."""
+    return 5e-5 if env.startswith("Doggo") else 1e-4
+
+
+def opac2_state_dependent_std(env: str) -> bool:
+    """Appendix B: OPAC²'s std depends on the state for Doggo and for every Button task."""
+    return env.startswith("Doggo") or "Button" in env
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot run; train.py prints it as one line and exits 2."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything a run needs. Scalar hyperparameters given as comma lists become vmapped members."""
+
+    algo: Literal["opac2", "sac", "td3"] = "opac2"
+    """Algorithm: opac2 (the paper's), or the baselines sac and td3."""
+    env: str = "PointPush2"
+    """One of the nine Safety Gym level-2 tasks, e.g. PointGoal2, CarButton2, DoggoPush2."""
+    num_seeds: int = 1
+    """Independent seeds, run side by side in one vmap."""
+    seed: int = 0
+    """Base seed; member k of a hyperparameter combination uses seed + k."""
+    total_steps: int = 5_000_000
+    """Env steps per member (paper: 5M)."""
+    num_envs: int = 32
+    """Parallel envs per member. See opac2_jax/BENCHMARKS.md for the speed/staleness trade-off."""
+    utd: int = 1
+    """Gradient updates per env step (the paper's ratio is 1)."""
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    initial_steps: int = 10_000
+    """Env steps per member of uniform random actions before the policy acts (Table 1)."""
+    update_after: int = 1_000
+    """Env steps per member before the first gradient update (Spinning Up's default; the paper is silent)."""
+    chunk_steps: int = 10_000
+    """Env steps per member between two returns to Python (logging, eval, checkpoints)."""
+    eval_every: int = 50_000
+    """Env steps per member between evaluations; 0 turns evaluation off."""
+    eval_episodes: int = 4
+    """Evaluation episodes per member and per mode (stochastic and mean action)."""
+    val_fraction: float = 0.05
+    """Fraction of collected transitions routed to the held-out validation buffer."""
+    val_buffer_size: int = 50_000
+    q_error_horizon: int = 500
+    """Steps at the start of each eval episode used for the MC-return Q error (the tail is dropped)."""
+    reset_every: int = 0
+    """Periodic network resets every this many env steps (0: off; the paper's resets use 200k)."""
+    out: Optional[pathlib.Path] = None
+    """Run directory (default runs/<env>__<algo>__<time>)."""
+    overwrite: bool = False
+    """Allow --out to point at an existing run directory, replacing it."""
+    resume: Optional[pathlib.Path] = None
+    """Continue the run in this directory from its last checkpoint, with its saved config."""
+    checkpoint_every: int = 100_000
+    """Env steps per member between checkpoints; 0 turns checkpoints off."""
+    keep_checkpoints: int = 3
+    buffer_checkpoint: bool = True
+    """Save the replay buffers in checkpoints (needed for an exact resume)."""
+    tensorboard: bool = False
+    """Also write TensorBoard event files."""
+    progress: bool = True
+    """Show a progress bar."""
+    # Hyperparameter overrides: a value or a comma-separated list of values (each list entry is a member).
+    lr: Optional[str] = None
+    """Learning rate of every network (default 1e-4; 5e-5 for Doggo)."""
+    alpha_lr: Optional[str] = None
+    """Learning rate of log α (default 5e-4)."""
+    beta: Optional[str] = None
+    """Cost weight β of r = i - β c (default per env, spec §11.1 / paper Table 2)."""
+    gamma: Optional[str] = None
+    """Discount (default 0.99)."""
+    tau: Optional[str] = None
+    """Polyak coefficient ρ of the target networks (default 0.995)."""
+    policy_noise: Optional[str] = None
+    """TD3 target-policy smoothing noise (default 0.2)."""
+    noise_clip: Optional[str] = None
+    """TD3 smoothing noise clip (default 0.5)."""
+    expl_noise: Optional[str] = None
+    """TD3 exploration noise (default 0.1)."""
+    target_entropy: Optional[str] = None
+    """Target entropy of the α update (default -|A|)."""
+    # Static variant switches (issue 6): they change the program, so they are not vmapped.
+    num_q: Optional[int] = None
+    """Q networks for SAC/TD3 (default 2, clipped double Q; 1 turns it off)."""
+    variant: str = "default"
+    """OPAC² ablation: default, no_v, no_pg, no_target_v, original_sac."""
+    entropy: str = "bonus"
+    """OPAC² entropy strategy: bonus (default), max_entropy or none."""
+    physics: str = ""
+    """Env physics overrides, 'key=value,key=value' (see envs_mjx.make)."""
+
+    def members_per_seed(self) -> list[dict[str, float]]:
+        """The hyperparameter combinations given as lists, in a fixed order."""
+        grid = {k: v for k, v in self.hparam_overrides().items()}
+        keys = sorted(grid)
+        return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
+
+    def hparam_overrides(self) -> dict[str, list[float]]:
+        """Parse the comma lists of the hyperparameter flags."""
+        out: dict[str, list[float]] = {}
+        for name in HPARAM_FLAGS:
+            raw = getattr(self, name)
+            if raw is None:
+                continue
+            try:
+                values = [float(v) for v in str(raw).split(",") if v.strip() != ""]
+            except ValueError:
+                raise ConfigError(f"--{name.replace('_', '-')}: expected a number or a comma list, got {raw!r}")
+            if not values:
+                raise ConfigError(f"--{name.replace('_', '-')}: empty value list")
+            out[name] = values
+        return out
+
+
+HPARAM_FLAGS = ("lr", "alpha_lr", "beta", "gamma", "tau", "policy_noise", "noise_clip", "expl_noise", "target_entropy")
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Reject impossible or contradictory settings before anything is written."""
+    if cfg.algo not in ALGOS:
+        raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGOS)}")
+    if cfg.env not in ENV_NAMES:
+        raise ConfigError(f"unknown env {cfg.env!r}; choose one of {', '.join(ENV_NAMES)}")
+    for name in ("num_seeds", "total_steps", "num_envs", "utd", "batch_size", "buffer_size", "chunk_steps",
+                 "eval_episodes", "val_buffer_size", "keep_checkpoints"):
+        if getattr(cfg, name) <= 0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
+    for name in ("initial_steps", "update_after", "eval_every", "reset_every", "checkpoint_every"):
+        if getattr(cfg, name) < 0:
+            raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(cfg, name)}")
+    if cfg.batch_size > cfg.buffer_size:
+        raise ConfigError(f"--batch-size {cfg.batch_size} is larger than --buffer-size {cfg.buffer_size}")
+    if cfg.buffer_size < cfg.num_envs:
+        raise ConfigError(f"--buffer-size {cfg.buffer_size} is smaller than --num-envs {cfg.num_envs}")
+    if not 0.0 <= cfg.val_fraction < 0.5:
+        raise ConfigError(f"--val-fraction must be in [0, 0.5), got {cfg.val_fraction}")
+    if cfg.q_error_horizon <= 0 or cfg.q_error_horizon > 1000:
+        raise ConfigError(f"--q-error-horizon must be in 1..1000, got {cfg.q_error_horizon}")
+    if cfg.num_q is not None:
+        if cfg.algo == "opac2":
+            raise ConfigError("--num-q applies to sac and td3 only (OPAC² has one Q network by design)")
+        if cfg.num_q not in (1, 2):
+            raise ConfigError(f"--num-q must be 1 or 2, got {cfg.num_q}")
+    if cfg.algo != "opac2" and (cfg.variant != "default" or cfg.entropy != "bonus"):
+        raise ConfigError("--variant and --entropy are OPAC² options; they contradict --algo " + cfg.algo)
+    if cfg.algo != "td3":
+        for name in ("policy_noise", "noise_clip", "expl_noise"):
+            if getattr(cfg, name) is not None:
+                raise ConfigError(f"--{name.replace('_', '-')} is a TD3 option; it contradicts --algo {cfg.algo}")
+    if cfg.resume is not None and cfg.overwrite:
+        raise ConfigError("--resume and --overwrite contradict each other")
+    cfg.hparam_overrides()

@@ -1,0 +1,226 @@
+"""The training loop: one jitted chunk that steps the envs, fills the buffers and updates, per member.
+
+Members (seeds × hyperparameter combinations) are a leading array axis, vmapped inside the chunk.
+The chunk is a `lax.scan` over iterations; each iteration acts in `num_envs` envs per member,
+stores the transitions and runs `num_envs × utd` gradient updates. Python runs only between
+chunks (logging, evaluation, checkpoints). Conditions that are the same for every member (random
+exploration phase, update start, validation routing, auto-reset) are decided once per iteration
+on unbatched counters, so `lax.cond` really skips work instead of computing both branches.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from types import ModuleType
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from envs_mjx.env import Env, State
+from envs_mjx.vector import VectorEnv
+from opac2_jax import buffer as buffer_lib
+
+
+def algo_module(name: str) -> ModuleType:
+    """The module holding init/update/act/q_estimate/td_error of an algorithm."""
+    return importlib.import_module(f"opac2_jax.algos.{name}")
+
+
+@struct.dataclass
+class MemberState:
+    """Everything one member (a seed × hyperparameter combination) carries between iterations."""
+
+    train: Any
+    buffer: Any
+    val_buffer: Any
+    env: State
+    reset_keys: jax.Array
+    key: jax.Array
+    ep_incentive: jax.Array
+    ep_cost: jax.Array
+    ep_goals: jax.Array
+    ep_length: jax.Array
+
+
+@struct.dataclass
+class LoopState:
+    """All members plus the counters shared by every member."""
+
+    members: MemberState
+    step: jax.Array  # env steps per member so far
+    iteration: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopSpec:
+    """The static shape of a run: what the chunk and eval programs are compiled for."""
+
+    num_envs: int
+    utd: int
+    batch_size: int
+    buffer_size: int
+    val_buffer_size: int
+    val_every: int  # every val_every-th iteration goes to the validation buffer (0: never)
+    initial_steps: int
+    update_after: int
+    chunk_iterations: int
+    reset_every: int = 0
+
+
+def _zeros_like_metrics(fn: Callable, *args) -> dict:
+    shapes = jax.eval_shape(fn, *args)[1]
+    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+
+class Trainer:
+    """Builds the jitted programs of one run: init, chunk and evaluation."""
+
+    def __init__(self, env: Env, algo: ModuleType, algo_config: Any, spec: LoopSpec):
+        self.env = env
+        self.venv = VectorEnv(env, spec.num_envs)
+        self.algo = algo
+        self.algo_config = algo_config
+        self.spec = spec
+        self.init = jax.jit(self._init)
+        self.chunk = jax.jit(self._chunk, donate_argnums=0)
+
+    # ------------------------------------------------------------------ init
+    def _init_member(self, key: jax.Array, hparams: Any) -> MemberState:
+        k_algo, k_env, k_run = jax.random.split(key, 3)
+        obs_size, act_size = self.env.observation_size, self.env.action_size
+        train = self.algo.init(k_algo, obs_size, act_size, self.algo_config, hparams)
+        env_state, reset_keys = self.venv.reset(k_env)
+        zeros = jnp.zeros((self.spec.num_envs,), jnp.float32)
+        return MemberState(
+            train=train,
+            buffer=buffer_lib.init(self.spec.buffer_size, obs_size, act_size),
+            val_buffer=buffer_lib.init(max(self.spec.val_buffer_size, 1), obs_size, act_size),
+            env=env_state, reset_keys=reset_keys, key=k_run,
+            ep_incentive=zeros, ep_cost=zeros, ep_goals=zeros, ep_length=zeros,
+        )
+
+    def _init(self, keys: jax.Array, hparams: Any) -> LoopState:
+        members = jax.vmap(self._init_member)(keys, hparams)
+        return LoopState(members=members, step=jnp.zeros((), jnp.int32), iteration=jnp.zeros((), jnp.int32))
+
+    # ------------------------------------------------------------------ one iteration
+    def _act(self, members: MemberState, keys: jax.Array, explore: jax.Array) -> jax.Array:
+        shape = (self.spec.num_envs, self.env.action_size)
+
+        def uniform(_):
+            return jax.vmap(lambda k: jax.random.uniform(k, shape, jnp.float32, -1.0, 1.0))(keys)
+
+        def policy(_):
+            return jax.vmap(lambda ts, obs, k: self.algo.act(ts, obs, k, False))(members.train, members.env.obs, keys)
+
+        return jax.lax.cond(explore, uniform, policy, None)
+
+    def _env_step(self, members: MemberState, actions: jax.Array) -> tuple[MemberState, dict]:
+        num_members = actions.shape[0]
+        flat = lambda x: x.reshape((-1,) + x.shape[2:])
+        unflat = lambda x: x.reshape((num_members, self.spec.num_envs) + x.shape[1:])
+        states, reset_keys = self.venv.step(
+            jax.tree.map(flat, members.env), flat(actions), flat(members.reset_keys))
+        states, reset_keys = jax.tree.map(unflat, states), unflat(reset_keys)
+        ended = jnp.logical_or(states.done > 0, states.truncated > 0)
+        goal = states.metrics["goal_met"].astype(jnp.float32)
+        inc, cost = members.ep_incentive + states.reward, members.ep_cost + states.cost
+        goals, length = members.ep_goals + goal, members.ep_length + 1.0
+        beta = members.train.hparams.beta[:, None]
+        endf = ended.astype(jnp.float32)
+        episode = {
+            "episodes": endf.sum(-1),
+            "incentive": (endf * inc).sum(-1),
+            "cost": (endf * cost).sum(-1),
+            "reward": (endf * (inc - beta * cost)).sum(-1),
+            "goals": (endf * goals).sum(-1),
+            "length": (endf * length).sum(-1),
+        }
+        keep = 1.0 - endf
+        new = members.replace(env=states, reset_keys=reset_keys, ep_incentive=inc * keep, ep_cost=cost * keep,
+                              ep_goals=goals * keep, ep_length=length * keep)
+        return new, episode
+
+    def _store(self, members: MemberState, obs: jax.Array, actions: jax.Array, to_val: jax.Array) -> MemberState:
+        st = members.env
+        tr = buffer_lib.Transition(
+            obs=obs, action=actions, incentive=st.reward, cost=st.cost, next_obs=st.info["final_obs"],
+            terminated=st.done, truncated=st.truncated)
+        if self.spec.val_every <= 0:
+            return members.replace(buffer=jax.vmap(buffer_lib.add)(members.buffer, tr))
+
+        def to_train(m):
+            return m.replace(buffer=jax.vmap(buffer_lib.add)(m.buffer, tr))
+
+        def to_validation(m):
+            return m.replace(val_buffer=jax.vmap(buffer_lib.add)(m.val_buffer, tr))
+
+        return jax.lax.cond(to_val, to_validation, to_train, members)
+
+    def _updates(self, members: MemberState, keys: jax.Array, learn: jax.Array) -> tuple[MemberState, dict]:
+        n_updates = self.spec.num_envs * self.spec.utd
+
+        def one_member(train, buf, key):
+            def body(ts, k):
+                k_sample, k_update = jax.random.split(k)
+                batch = buffer_lib.sample(buf, k_sample, self.spec.batch_size)
+                ts, metrics = self.algo.update(ts, batch, k_update)
+                return ts, metrics
+
+            train, metrics = jax.lax.scan(body, train, jax.random.split(key, n_updates))
+            return train, jax.tree.map(lambda x: jnp.mean(x.astype(jnp.float32)), metrics)
+
+        def run(m):
+            train, metrics = jax.vmap(one_member)(m.train, m.buffer, keys)
+            return m.replace(train=train), metrics
+
+        def skip(m):
+            zeros = _zeros_like_metrics(jax.vmap(one_member), m.train, m.buffer, keys)
+            return m, jax.tree.map(lambda z: jnp.full_like(z, jnp.nan), zeros)
+
+        members, metrics = jax.lax.cond(learn, run, skip, members)
+        metrics["updates"] = jnp.where(learn, float(n_updates), 0.0) * jnp.ones(keys.shape[:1])
+        return members, metrics
+
+    def _iteration(self, state: LoopState, _) -> tuple[LoopState, dict]:
+        members = state.members
+        split = jax.vmap(lambda k: jax.random.split(k, 3))(members.key)
+        members = members.replace(key=split[:, 0])
+        spec = self.spec
+        explore = state.step < spec.initial_steps
+        actions = self._act(members, split[:, 1], explore)
+        obs = members.env.obs
+        members, episode = self._env_step(members, actions)
+        to_val = (state.iteration % max(spec.val_every, 1) == 0) if spec.val_every > 0 else jnp.array(False)
+        members = self._store(members, obs, actions, to_val)
+        step = state.step + spec.num_envs
+        learn = step >= max(spec.update_after, spec.batch_size)
+        members, metrics = self._updates(members, split[:, 2], learn)
+        return LoopState(members=members, step=step, iteration=state.iteration + 1), {**metrics, **episode}
+
+    def _chunk(self, state: LoopState) -> tuple[LoopState, dict]:
+        """Run `chunk_iterations` iterations; return per-member metrics summed/averaged over the chunk."""
+        state, per_iter = jax.lax.scan(self._iteration, state, None, length=self.spec.chunk_iterations)
+        return state, summarize(per_iter)
+
+
+EPISODE_KEYS = ("episodes", "incentive", "cost", "reward", "goals", "length")
+
+
+def summarize(per_iter: dict) -> dict:
+    """Reduce [iterations, members] metrics: episode sums become per-episode means, update metrics nan-means."""
+    out = {}
+    n_ep = per_iter["episodes"].sum(0)
+    safe = jnp.maximum(n_ep, 1.0)
+    for k in EPISODE_KEYS[1:]:
+        out[f"train/episode_{k}"] = jnp.where(n_ep > 0, per_iter[k].sum(0) / safe, jnp.nan)
+    out["train/episodes"] = n_ep
+    out["updates"] = per_iter["updates"].sum(0)
+    for k, v in per_iter.items():
+        if k in EPISODE_KEYS or k == "updates":
+            continue
+        out[k] = jnp.nanmean(v, axis=0)
+    return out

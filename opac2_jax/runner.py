@@ -1,0 +1,405 @@
+"""What `train.py` does: resolve the config, build the run, loop over chunks, write the run directory."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import signal
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from opac2_jax import config as cfg_lib
+from opac2_jax.config import ConfigError, TrainConfig
+
+# Settings that may differ between a run and its resume.
+RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite"}
+
+
+# ---------------------------------------------------------------------------------- config & members
+def parse_physics(text: str) -> dict[str, Any]:
+    """'timestep=0.004,substeps=5' -> {'timestep': 0.004, 'substeps': 5}."""
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        if "=" not in item:
+            raise ConfigError(f"--physics: expected key=value, got {item!r}")
+        k, v = item.split("=", 1)
+        for cast in (int, float):
+            try:
+                out[k.strip()] = cast(v)
+                break
+            except ValueError:
+                continue
+        else:
+            out[k.strip()] = v.strip()
+    return out
+
+
+def build_members(cfg: TrainConfig) -> list[dict[str, Any]]:
+    """Members = hyperparameter combinations × seeds, combinations outermost."""
+    members = []
+    for combo in cfg.members_per_seed():
+        for s in range(cfg.num_seeds):
+            seed = cfg.seed + s
+            label = " ".join([f"seed={seed}"] + [f"{k}={v:g}" for k, v in sorted(combo.items())])
+            members.append({"index": len(members), "seed": seed, "label": label, "overrides": combo})
+    return members
+
+
+def algo_setup(cfg: TrainConfig):
+    """The algorithm module, its static Config and one HParams per member."""
+    import jax.numpy as jnp
+
+    from opac2_jax.loop import algo_module
+
+    algo = algo_module(cfg.algo)
+    static: dict[str, Any] = {"batch_size": cfg.batch_size} if "batch_size" in _fields(algo.Config) else {}
+    if cfg.algo == "opac2":
+        static["state_dependent_std"] = cfg_lib.opac2_state_dependent_std(cfg.env)
+        static["variant"] = cfg.variant
+        static["entropy"] = cfg.entropy
+    elif cfg.num_q is not None:
+        static["num_q"] = cfg.num_q
+    algo_config = algo.Config(**{k: v for k, v in static.items() if k in _fields(algo.Config)})
+    base = {"lr": cfg_lib.learning_rate(cfg.env), "beta": cfg_lib.BETA[cfg.env]}
+    members = build_members(cfg)
+    hparams = []
+    for m in members:
+        values = {**base, **m["overrides"]}
+        hp = algo.HParams()
+        unknown = [k for k in values if k not in _fields(type(hp))]
+        if unknown:
+            raise ConfigError(f"{cfg.algo} has no hyperparameter {unknown[0]!r}")
+        hp = hp.replace(**{k: jnp.float32(v) for k, v in values.items()})
+        m["hparams"] = {k: float(getattr(hp, k)) for k in _fields(type(hp)) if getattr(hp, k) is not None}
+        hparams.append(hp)
+    return algo, algo_config, members, hparams
+
+
+def _fields(cls) -> set[str]:
+    return {f.name for f in dataclasses.fields(cls)}
+
+
+def config_to_json(cfg: TrainConfig) -> dict[str, Any]:
+    return {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in dataclasses.asdict(cfg).items()}
+
+
+def config_from_json(d: dict[str, Any]) -> TrainConfig:
+    fields = _fields(TrainConfig)
+    kw = {k: v for k, v in d.items() if k in fields}
+    for k in ("out", "resume"):
+        if kw.get(k) is not None:
+            kw[k] = pathlib.Path(kw[k])
+    return TrainConfig(**kw)
+
+
+def resolve_resume(cli: TrainConfig) -> TrainConfig:
+    """The saved config of RUN_DIR, with only the settings that may change taken from the command line."""
+    run_dir = cli.resume
+    path = run_dir / "config.json"
+    if not run_dir.is_dir():
+        raise ConfigError(f"--resume {run_dir}: no such run directory")
+    if not path.exists():
+        raise ConfigError(f"--resume {run_dir}: not a run directory (no config.json)")
+    try:
+        saved = config_from_json(json.loads(path.read_text())["train_config"])
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ConfigError(f"--resume {run_dir}: config.json is unreadable ({type(exc).__name__})")
+    default = TrainConfig()
+    for f in _fields(TrainConfig) - RESUMABLE:
+        given, kept = getattr(cli, f), getattr(saved, f)
+        if given != getattr(default, f) and given != kept:
+            raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
+    return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
+                               tensorboard=cli.tensorboard,
+                               total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
+
+
+def prepare_run_dir(cfg: TrainConfig) -> pathlib.Path:
+    """Choose and check the run directory; refuse to clobber an existing run."""
+    run_dir = cfg.out or pathlib.Path("runs") / f"{cfg.env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
+    if cfg.resume is None and run_dir.exists() and any(run_dir.iterdir()):
+        if not cfg.overwrite:
+            raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
+        if not (run_dir / "config.json").exists():
+            raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".write_test"
+        probe.write_text("ok")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"--out {run_dir} is not writable: {exc.strerror or exc}")
+    if cfg.resume is None and cfg.overwrite:
+        import shutil
+        for child in run_dir.iterdir():
+            shutil.rmtree(child) if child.is_dir() else child.unlink()
+    return run_dir
+
+
+# ---------------------------------------------------------------------------------- the run
+class _Stop:
+    """SIGINT/SIGTERM set a flag; the loop checkpoints after the current chunk and exits 0."""
+
+    def __init__(self):
+        self.requested = False
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame):
+        if self.requested:  # a second signal: stop now
+            raise KeyboardInterrupt
+        self.requested = True
+        print(f"\n[opac2-jax] {signal.Signals(signum).name} received: finishing the chunk, then checkpointing.",
+              file=sys.stderr, flush=True)
+
+
+def _host(tree) -> dict[str, np.ndarray]:
+    import jax
+    return {k: np.asarray(v) for k, v in jax.device_get(tree).items()}
+
+
+def _per_member(metrics: dict[str, np.ndarray], num_members: int) -> list[dict[str, float]]:
+    return [{k: float(v[i]) for k, v in metrics.items()} for i in range(num_members)]
+
+
+def run(cfg: TrainConfig) -> pathlib.Path:
+    """Train; returns the run directory. Raises ConfigError for bad input before writing anything."""
+    if cfg.resume is not None:
+        cfg = resolve_resume(cfg)
+    cfg_lib.validate(cfg)
+    physics = parse_physics(cfg.physics)
+
+    import jax
+
+    import envs_mjx
+    from opac2_jax.checkpoint import CheckpointError, Checkpointer
+    from opac2_jax.evaluation import Evaluator
+    from opac2_jax.loop import LoopSpec, Trainer
+    from opac2_jax.records import RunWriter
+
+    try:
+        env = envs_mjx.make(cfg.env, **physics)
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(str(exc).splitlines()[0])
+    algo, algo_config, members, hparams = algo_setup(cfg)
+    if cfg.resume is not None:
+        run_dir = cfg.resume
+        if not (run_dir / "checkpoints").exists():
+            raise ConfigError(f"--resume {run_dir}: no checkpoints directory")
+    run_dir = prepare_run_dir(cfg)
+
+    iters = max(1, cfg.chunk_steps // cfg.num_envs)
+    val_every = int(round(1.0 / cfg.val_fraction)) if cfg.val_fraction > 0 else 0
+    spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
+                    val_buffer_size=cfg.val_buffer_size, val_every=val_every, initial_steps=cfg.initial_steps,
+                    update_after=cfg.update_after, chunk_iterations=iters, reset_every=cfg.reset_every)
+    trainer = Trainer(env, algo, algo_config, spec)
+    evaluator = Evaluator(env, algo, cfg.algo, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size)
+
+    stacked = jax.tree.map(lambda *xs: jax.numpy.stack(xs), *hparams)
+    keys = jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members])
+    # Members of different hyperparameters but the same seed share initial keys on purpose: the
+    # comparison between values is then paired, as separate runs with the same --seed would be.
+    t0 = time.time()
+    state = trainer.init(keys, stacked)
+    jax.block_until_ready(state)
+    checkpointer = Checkpointer(run_dir, cfg.keep_checkpoints, cfg.buffer_checkpoint) if cfg.checkpoint_every else None
+    writer_members = len(members)
+    resumed_from = None
+    if cfg.resume is not None:
+        try:
+            state, meta = checkpointer.restore(state) if checkpointer else (None, None)
+        except CheckpointError as exc:
+            raise ConfigError(str(exc))
+        resumed_from = int(state.step)
+        if not meta.get("buffers", True):
+            print("[opac2-jax] warning: this checkpoint holds no replay buffers; the resumed run is not exact.",
+                  file=sys.stderr)
+    elif not cfg.buffer_checkpoint:
+        print("[opac2-jax] warning: --no-buffer-checkpoint: a resume from these checkpoints will not be exact.",
+              file=sys.stderr)
+
+    config_record = {
+        "algo": cfg.algo, "env": cfg.env, "total_steps": cfg.total_steps, "num_envs": cfg.num_envs,
+        "num_seeds": cfg.num_seeds, "variant": cfg.variant, "entropy": cfg.entropy,
+        "num_q": cfg.num_q, "physics": physics,
+        "algo_config": {k: (v if isinstance(v, (int, float, str, bool, type(None))) else str(v))
+                        for k, v in dataclasses.asdict(algo_config).items()},
+        "members": [{k: v for k, v in m.items() if k != "overrides"} for m in members],
+        "train_config": config_to_json(dataclasses.replace(cfg, resume=None)),
+        "versions": _versions(), "device": str(jax.devices()[0]), "matmul_precision": jax.config.jax_default_matmul_precision,
+    }
+    if resumed_from is None:
+        _atomic_json(run_dir / "config.json", config_record)
+    print_config(config_record)
+
+    writer = RunWriter(run_dir, writer_members, tensorboard=cfg.tensorboard)
+    if resumed_from is not None:
+        writer.trim(resumed_from)
+
+    t_compile = time.time()
+    chunk = trainer.chunk.lower(state).compile()
+    compile_s = time.time() - t_compile
+    print(f"[opac2-jax] chunk compiled in {compile_s:.1f} s ({iters} iterations × {cfg.num_envs} envs × "
+          f"{len(members)} members)", flush=True)
+
+    stopper = _Stop()
+    steps_per_chunk = iters * cfg.num_envs
+    step = int(state.step)
+    eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
+    next_eval = _next_multiple(step, cfg.eval_every)
+    next_ckpt = _next_multiple(step, cfg.checkpoint_every)
+    train_s = 0.0
+    eval_s = 0.0
+    progress = _Progress(cfg.total_steps, step, enabled=cfg.progress)
+    final_eval: list[dict] | None = None
+    try:
+        while step < cfg.total_steps and not stopper.requested:
+            t = time.time()
+            state, metrics = chunk(state)
+            metrics = _host(metrics)
+            dt = time.time() - t
+            train_s += dt
+            step = int(state.step)
+            metrics["perf/env_steps_per_s"] = np.full(len(members), steps_per_chunk / dt)
+            metrics["perf/updates_per_s"] = metrics["updates"] / dt
+            metrics["time"] = np.full(len(members), time.time() - t0)
+            nonfinite = metrics.get("nonfinite", np.zeros(len(members)))
+            metrics["nonfinite_frac"] = nonfinite
+            writer.write("train", step, _per_member(metrics, len(members)))
+            progress.update(step, metrics)
+            if cfg.eval_every and step >= next_eval:
+                te = time.time()
+                ev = _host(evaluator.evaluate(state.members.train, state.members.val_buffer,
+                                              jax.random.split(jax.random.fold_in(eval_key, step), len(members))))
+                ev["time"] = np.full(len(members), time.time() - t0)
+                eval_s += time.time() - te
+                final_eval = _per_member(ev, len(members))
+                writer.write("eval", step, final_eval)
+                progress.log_eval(step, ev)
+                next_eval = _next_multiple(step, cfg.eval_every)
+            bad = np.flatnonzero(np.asarray(nonfinite) > 0)
+            if bad.size:
+                raise FloatingPointError(f"non-finite values in member(s) {bad.tolist()} at step {step}")
+            if checkpointer and (step >= next_ckpt or stopper.requested or step >= cfg.total_steps):
+                checkpointer.save(state, {"step": step})
+                next_ckpt = _next_multiple(step, cfg.checkpoint_every)
+    finally:
+        progress.close()
+        writer.close()
+        _atomic_json(run_dir / "timing.json", {
+            "compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
+            "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
+            "device": str(jax.devices()[0]),
+        })
+        if checkpointer:
+            checkpointer.close()
+    if stopper.requested:
+        print(f"[opac2-jax] stopped at step {step}. Resume with: python train.py --resume {run_dir}", flush=True)
+    else:
+        print_summary(members, final_eval, run_dir, compile_s, train_s, step)
+    return run_dir
+
+
+def _next_multiple(step: int, every: int) -> int:
+    return (step // every + 1) * every if every else math.inf
+
+
+def _atomic_json(path: pathlib.Path, obj: Any) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def _versions() -> dict[str, str]:
+    import importlib.metadata as md
+    out = {}
+    for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint"):
+        try:
+            out[p] = md.version(p)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+# ---------------------------------------------------------------------------------- console output
+def print_config(record: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"opac2-jax: {record['algo']} on {record['env']}", show_header=False)
+    for k, v in record["train_config"].items():
+        table.add_row(k, str(v))
+    for k, v in record["algo_config"].items():
+        table.add_row(f"algo.{k}", str(v))
+    table.add_row("members", "; ".join(f"{m['label']}" for m in record["members"]))
+    for k, v in record["members"][0]["hparams"].items():
+        vals = sorted({m["hparams"][k] for m in record["members"]})
+        table.add_row(f"hparam.{k}", ", ".join(f"{x:g}" for x in vals))
+    table.add_row("device", record["device"])
+    Console(stderr=False).print(table)
+
+
+class _Progress:
+    """A rich progress bar with env-steps/s, updates/s and ETA, plus one line per chunk."""
+
+    def __init__(self, total: int, start: int, enabled: bool):
+        self.enabled = enabled
+        self.total = total
+        self._bar = None
+        if enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+            self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                                 TextColumn("{task.completed:,}/{task.total:,} steps"),
+                                 TextColumn("{task.fields[sps]:,.0f} env-steps/s {task.fields[ups]:,.0f} upd/s"),
+                                 TimeRemainingColumn())
+            self._task = self._bar.add_task("training", total=total, completed=start, sps=0.0, ups=0.0)
+            self._bar.start()
+
+    def _print(self, text: str) -> None:
+        if self._bar is not None:
+            self._bar.console.print(text)
+        else:
+            print(text, flush=True)
+
+    def update(self, step: int, m: dict[str, np.ndarray]) -> None:
+        if self._bar is not None:
+            self._bar.update(self._task, completed=min(step, self.total), sps=float(m["perf/env_steps_per_s"][0]),
+                             ups=float(np.sum(m["perf/updates_per_s"])))
+        self._print(f"step {step:>9,}  " + "  ".join(
+            f"{name} {_ms(m[f'train/episode_{name}'])}" for name in ("reward", "incentive", "cost")))
+
+    def log_eval(self, step: int, ev: dict[str, np.ndarray]) -> None:
+        self._print(f"eval {step:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}  "
+                    f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}")
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+def _ms(x: np.ndarray) -> str:
+    x = np.asarray(x, dtype=float)
+    if np.all(np.isnan(x)):
+        return "   n/a"
+    return f"{np.nanmean(x):7.2f} ± {np.nanstd(x):5.2f}"
+
+
+def print_summary(members, final_eval, run_dir, compile_s, train_s, step) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"done: {step:,} steps per member in {train_s:.0f} s (+{compile_s:.0f} s compile) -> {run_dir}")
+    for col in ("member", "eval reward", "incentive", "cost", "goals", "Q error"):
+        table.add_column(col)
+    for m in members:
+        ev = final_eval[m["index"]] if final_eval else {}
+        table.add_row(m["label"], *(f"{ev.get(k, float('nan')):.2f}" for k in
+                                    ("eval/reward", "eval/incentive", "eval/cost", "eval/goals", "diag/q_error")))
+    Console().print(table)
