@@ -1,16 +1,21 @@
 """Whole-run checkpoints with orbax: train states, targets, α, RNG keys, env states, counters, buffers.
 
 Orbax writes each step into a temporary directory and renames it when complete, so a crash while
-writing never leaves a checkpoint that looks valid. Buffers are a separate item so they can be left
-out (`--no-buffer-checkpoint`), at the price of an inexact resume.
+writing never leaves a checkpoint that looks valid. The state is stored as its flat list of leaves
+(MJX data holds zero-size arrays, which orbax cannot write; they are rebuilt from the template),
+with a signature of every leaf's shape and dtype so that a checkpoint of another run is refused.
+Buffers are a separate item so they can be left out (`--no-buffer-checkpoint`), at the price of
+an inexact resume.
 """
 
 from __future__ import annotations
 
+import hashlib
 import pathlib
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 from opac2_jax.loop import LoopState
@@ -26,6 +31,26 @@ def _split(state: LoopState) -> tuple[LoopState, dict]:
     return core, {"buffer": members.buffer, "val_buffer": members.val_buffer}
 
 
+def _signature(tree: Any) -> str:
+    leaves = jax.tree.leaves(tree)
+    text = ";".join(f"{tuple(np.shape(x))}:{np.dtype(x.dtype).name}" for x in leaves)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _to_items(tree: Any) -> dict[str, Any]:
+    return {f"{i:05d}": x for i, x in enumerate(jax.tree.leaves(tree)) if np.size(x) > 0}
+
+
+def _from_items(template: Any, items: dict[str, Any]) -> Any:
+    leaves, treedef = jax.tree.flatten(template)
+    out = [items.get(f"{i:05d}", x) if np.size(x) > 0 else x for i, x in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, out)
+
+
+def _abstract(items: dict[str, Any]) -> dict[str, Any]:
+    return {k: jax.ShapeDtypeStruct(np.shape(v), v.dtype) for k, v in items.items()}
+
+
 class Checkpointer:
     """Save and restore LoopStates under RUN_DIR/checkpoints, keeping the last `keep`."""
 
@@ -38,12 +63,14 @@ class Checkpointer:
         )
 
     def save(self, state: LoopState, meta: dict[str, Any]) -> None:
+        """Write the whole state at its step (synchronously: the step is complete when this returns)."""
         core, buffers = _split(state)
-        step = int(state.step)
-        items = {"state": ocp.args.StandardSave(core), "meta": ocp.args.JsonSave({**meta, "buffers": self.with_buffers})}
+        meta = {**meta, "buffers": self.with_buffers, "signature": _signature(core),
+                "buffer_signature": _signature(buffers)}
+        items = {"state": ocp.args.StandardSave(_to_items(core)), "meta": ocp.args.JsonSave(meta)}
         if self.with_buffers:
-            items["buffers"] = ocp.args.StandardSave(buffers)
-        self.manager.save(step, args=ocp.args.Composite(**items), force=True)
+            items["buffers"] = ocp.args.StandardSave(_to_items(buffers))
+        self.manager.save(int(state.step), args=ocp.args.Composite(**items), force=True)
         self.manager.wait_until_finished()
 
     def latest_step(self) -> int | None:
@@ -55,20 +82,29 @@ class Checkpointer:
         if step is None:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
         core_t, buffers_t = _split(template)
-        abstract = lambda t: jax.tree.map(ocp.utils.to_shape_dtype_struct, t)
         try:
             meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-            items = {"state": ocp.args.StandardRestore(abstract(core_t))}
+        except Exception as exc:  # orbax raises many types for corrupt data
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is unreadable: {_first_line(exc)}") from exc
+        if meta.get("signature") != _signature(core_t):
+            raise CheckpointError(f"checkpoint {step} in {self.directory} belongs to a different configuration "
+                                  "(array shapes differ)")
+        try:
+            items = {"state": ocp.args.StandardRestore(_abstract(_to_items(core_t)))}
             if meta.get("buffers"):
-                items["buffers"] = ocp.args.StandardRestore(abstract(buffers_t))
+                items["buffers"] = ocp.args.StandardRestore(_abstract(_to_items(buffers_t)))
             restored = self.manager.restore(step, args=ocp.args.Composite(**items))
-        except Exception as exc:  # orbax raises many types for corrupt or mismatched data
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise CheckpointError(f"checkpoint {step} in {self.directory} cannot be restored: {msg}") from exc
-        core = restored["state"]
-        buffers = restored["buffers"] if meta.get("buffers") else buffers_t
+        except Exception as exc:
+            raise CheckpointError(f"checkpoint {step} in {self.directory} cannot be restored: {_first_line(exc)}") from exc
+        core = _from_items(core_t, restored["state"])
+        buffers = _from_items(buffers_t, restored["buffers"]) if meta.get("buffers") else buffers_t
         members = core.members.replace(buffer=buffers["buffer"], val_buffer=buffers["val_buffer"])
         return core.replace(members=members), meta
 
     def close(self) -> None:
         self.manager.close()
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

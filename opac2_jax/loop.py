@@ -120,7 +120,7 @@ class Trainer:
 
     def _env_step(self, members: MemberState, actions: jax.Array) -> tuple[MemberState, dict]:
         num_members = actions.shape[0]
-        flat = lambda x: x.reshape((-1,) + x.shape[2:])
+        flat = lambda x: x.reshape((num_members * self.spec.num_envs,) + x.shape[2:])
         unflat = lambda x: x.reshape((num_members, self.spec.num_envs) + x.shape[1:])
         states, reset_keys = self.venv.step(
             jax.tree.map(flat, members.env), flat(actions), flat(members.reset_keys))

@@ -76,7 +76,8 @@ def algo_setup(cfg: TrainConfig):
         if unknown:
             raise ConfigError(f"{cfg.algo} has no hyperparameter {unknown[0]!r}")
         hp = hp.replace(**{k: jnp.float32(v) for k, v in values.items()})
-        m["hparams"] = {k: float(getattr(hp, k)) for k in _fields(type(hp)) if getattr(hp, k) is not None}
+        m["hparams"] = {k: (None if math.isnan(float(getattr(hp, k))) else float(getattr(hp, k)))
+                        for k in _fields(type(hp))}
         hparams.append(hp)
     return algo, algo_config, members, hparams
 
@@ -270,8 +271,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
             metrics["perf/env_steps_per_s"] = np.full(len(members), steps_per_chunk / dt)
             metrics["perf/updates_per_s"] = metrics["updates"] / dt
             metrics["time"] = np.full(len(members), time.time() - t0)
-            nonfinite = metrics.get("nonfinite", np.zeros(len(members)))
-            metrics["nonfinite_frac"] = nonfinite
+            nonfinite = np.nan_to_num(metrics.get("nonfinite_frac", np.zeros(len(members))))
             writer.write("train", step, _per_member(metrics, len(members)))
             progress.update(step, metrics)
             if cfg.eval_every and step >= next_eval:
@@ -340,8 +340,8 @@ def print_config(record: dict[str, Any]) -> None:
         table.add_row(f"algo.{k}", str(v))
     table.add_row("members", "; ".join(f"{m['label']}" for m in record["members"]))
     for k, v in record["members"][0]["hparams"].items():
-        vals = sorted({m["hparams"][k] for m in record["members"]})
-        table.add_row(f"hparam.{k}", ", ".join(f"{x:g}" for x in vals))
+        vals = sorted({m["hparams"][k] for m in record["members"]}, key=lambda x: (x is None, x or 0.0))
+        table.add_row(f"hparam.{k}", ", ".join("default" if x is None else f"{x:g}" for x in vals))
     table.add_row("device", record["device"])
     Console(stderr=False).print(table)
 

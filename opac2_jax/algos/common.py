@@ -1,0 +1,103 @@
+"""Pieces shared by the three learners: the train state, a traced-learning-rate Adam, polyak targets.
+
+Learning rates are hyperparameter leaves (traced arrays), so members with different learning rates
+share one compiled program: Adam's moment statistics come from `optax.scale_by_adam` and the step
+is scaled by the traced `lr` by hand, instead of baking the rate into the optimizer.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from opac2_jax.buffer import Transition
+
+Params = Any
+
+# PyTorch's Adam defaults, which the paper's implementation used.
+ADAM_B1 = 0.9
+ADAM_B2 = 0.999
+ADAM_EPS = 1e-8
+
+_ADAM = optax.scale_by_adam(b1=ADAM_B1, b2=ADAM_B2, eps=ADAM_EPS)
+
+
+@struct.dataclass
+class TrainState:
+    """Everything one learner carries between updates.
+
+    `params`, `target_params` and `opt_state` are dicts keyed by network ("pi", "q", "v"); which keys
+    exist depends on the algorithm and variant. `config` and the sizes are static (not traced), so a
+    compiled `update` is specialised to them; everything else vmaps over members.
+    """
+
+    params: dict[str, Params]
+    target_params: dict[str, Params]
+    opt_state: dict[str, Any]
+    log_alpha: jax.Array
+    alpha_opt_state: Any
+    step: jax.Array  # int32: updates done so far
+    hparams: Any
+    config: Any = struct.field(pytree_node=False)
+    obs_size: int = struct.field(pytree_node=False)
+    action_size: int = struct.field(pytree_node=False)
+
+
+def as_hparams(hparams: Any) -> Any:
+    """Cast every leaf of an HParams dataclass to a float32 array, so python floats and arrays both work."""
+    return jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), hparams)
+
+
+def target_entropy(hparams: Any, action_size: int) -> jax.Array:
+    """H_target: the hparam if set, else −|A| (NaN is the "unset" marker so the leaf stays vmappable)."""
+    h = hparams.target_entropy
+    return jnp.where(jnp.isnan(h), -float(action_size), h)
+
+
+def adam_init(params: Params) -> Any:
+    """Adam moments for `params`."""
+    return _ADAM.init(params)
+
+
+def adam_step(params: Params, grads: Params, opt_state: Any, lr: jax.Array) -> tuple[Params, Any]:
+    """One Adam descent step with a traced learning rate."""
+    direction, opt_state = _ADAM.update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, d: p - lr * d, params, direction)
+    return params, opt_state
+
+
+def polyak(target: Params, online: Params, tau: jax.Array) -> Params:
+    """target ← τ·target + (1 − τ)·online (τ = 0.995 in Table 1: τ is the weight kept, not the step)."""
+    return jax.tree.map(lambda t, o: tau * t + (1.0 - tau) * o, target, online)
+
+
+def learner_reward(batch: Transition, beta: jax.Array) -> jax.Array:
+    """r = i − β·c: the only place cost enters learning."""
+    return batch.incentive - beta * batch.cost
+
+
+def not_terminal(batch: Transition) -> jax.Array:
+    """1 − d with d = termination only; truncated rows still bootstrap from their real next_obs."""
+    return 1.0 - batch.terminated
+
+
+def nonfinite_flag(*trees: Any) -> jax.Array:
+    """1.0 if any leaf of any tree holds a NaN or inf, else 0.0 (its mean over updates is a fraction)."""
+    leaves = [x for t in trees for x in jax.tree.leaves(t)]
+    ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    return 1.0 - ok.astype(jnp.float32)
+
+
+def standard_normal(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """float32 N(0, 1) noise."""
+    return jax.random.normal(key, shape, jnp.float32)
+
+
+def replace_config(config: Any, **changes: Any) -> Any:
+    """`dataclasses.replace` for the frozen Config classes."""
+    return dataclasses.replace(config, **changes)
