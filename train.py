@@ -2,17 +2,41 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import sys
 
 import tyro
 
 from opac2_jax.config import ConfigError, TrainConfig
 
+_BOX = "│╭╰╮╯─┃━┏┓┗┛ "
+
+
+def _first_message(text: str) -> str:
+    """The first content line of tyro's boxed error, so bad arguments get one readable line."""
+    lines = [ln.strip(_BOX) for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln and not set(ln) <= set(_BOX)]
+    return lines[1] if len(lines) > 1 else (lines[0] if lines else "invalid arguments")
+
+
+def parse(argv: list[str] | None) -> TrainConfig:
+    """tyro over TrainConfig; parse errors become ConfigError."""
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(TrainConfig, args=argv, description=__doc__)
+    except SystemExit as exc:
+        if exc.code in (0, None):
+            sys.stderr.write(captured.getvalue())
+            raise
+        raise ConfigError(_first_message(captured.getvalue()))
+
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = tyro.cli(TrainConfig, args=argv, description=__doc__)
-    from opac2_jax.runner import run
     try:
+        cfg = parse(argv)
+        from opac2_jax.runner import run
         run(cfg)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -10,12 +10,14 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import pathlib
-from typing import Literal, Optional
+from typing import Optional
 
 ALGOS = ("opac2", "sac", "td3")
 ROBOTS = ("Point", "Car", "Doggo")
 TASKS = ("Goal2", "Button2", "Push2")
 ENV_NAMES = tuple(r + t for r in ROBOTS for t in TASKS)
+# A 1-D task (opac2_jax/toy_env.py) for tests and debugging: learns in seconds on a CPU.
+TEST_ENVS = ("ToyPointGoal",)
 
 # Reward-penalty weight β of r = i - β c (Markowitz et al. 2023 for Point/Car; paper Table 2 for Doggo).
 BETA = {
@@ -23,6 +25,7 @@ BETA = {
     "PointButton2": 0.05, "CarButton2": 0.05,
     "PointPush2": 0.025, "CarPush2": 0.025,
     "DoggoGoal2": 0.025, "DoggoButton2": 0.0125, "DoggoPush2": 0.00625,
+    "ToyPointGoal": 0.1,
 }
 
 
@@ -44,7 +47,7 @@ class ConfigError(ValueError):
 class TrainConfig:
     """Everything a run needs. Scalar hyperparameters given as comma lists become vmapped members."""
 
-    algo: Literal["opac2", "sac", "td3"] = "opac2"
+    algo: str = "opac2"
     """Algorithm: opac2 (the paper's), or the baselines sac and td3."""
     env: str = "PointPush2"
     """One of the nine Safety Gym level-2 tasks, e.g. PointGoal2, CarButton2, DoggoPush2."""
@@ -65,7 +68,8 @@ class TrainConfig:
     update_after: int = 1_000
     """Env steps per member before the first gradient update (Spinning Up's default; the paper is silent)."""
     chunk_steps: int = 10_000
-    """Env steps per member between two returns to Python (logging, eval, checkpoints)."""
+    """Env steps per member between two returns to Python (logging, eval, checkpoints); rounded down
+    to a multiple of --num-envs. A run stops at the first chunk end at or past --total-steps."""
     eval_every: int = 50_000
     """Env steps per member between evaluations; 0 turns evaluation off."""
     eval_episodes: int = 4
@@ -88,6 +92,9 @@ class TrainConfig:
     keep_checkpoints: int = 3
     buffer_checkpoint: bool = True
     """Save the replay buffers in checkpoints (needed for an exact resume)."""
+    drop_diverged: bool = False
+    """When a member's losses, parameters or env state turn non-finite, freeze it and go on with the
+    others (default: checkpoint everyone and stop with exit code 3)."""
     tensorboard: bool = False
     """Also write TensorBoard event files."""
     progress: bool = True
@@ -151,8 +158,8 @@ def validate(cfg: TrainConfig) -> None:
     """Reject impossible or contradictory settings before anything is written."""
     if cfg.algo not in ALGOS:
         raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGOS)}")
-    if cfg.env not in ENV_NAMES:
-        raise ConfigError(f"unknown env {cfg.env!r}; choose one of {', '.join(ENV_NAMES)}")
+    if cfg.env not in ENV_NAMES + TEST_ENVS:
+        raise ConfigError(f"unknown env {cfg.env!r}; choose one of {', '.join(ENV_NAMES + TEST_ENVS)}")
     for name in ("num_seeds", "total_steps", "num_envs", "utd", "batch_size", "buffer_size", "chunk_steps",
                  "eval_episodes", "val_buffer_size", "keep_checkpoints"):
         if getattr(cfg, name) <= 0:
@@ -160,6 +167,8 @@ def validate(cfg: TrainConfig) -> None:
     for name in ("initial_steps", "update_after", "eval_every", "reset_every", "checkpoint_every"):
         if getattr(cfg, name) < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(cfg, name)}")
+    if cfg.chunk_steps < cfg.num_envs:
+        raise ConfigError(f"--chunk-steps {cfg.chunk_steps} is smaller than --num-envs {cfg.num_envs}")
     if cfg.batch_size > cfg.buffer_size:
         raise ConfigError(f"--batch-size {cfg.batch_size} is larger than --buffer-size {cfg.buffer_size}")
     if cfg.buffer_size < cfg.num_envs:

@@ -43,6 +43,12 @@ class MemberState:
     ep_cost: jax.Array
     ep_goals: jax.Array
     ep_length: jax.Array
+    # Divergence guard: 0 while healthy, else why the member was frozen (see DIVERGENCE_REASONS) and when.
+    diverged: jax.Array
+    diverged_step: jax.Array
+
+
+DIVERGENCE_REASONS = {1: "a loss or parameter became non-finite", 2: "the env state (observation) became non-finite"}
 
 
 @struct.dataclass
@@ -70,9 +76,9 @@ class LoopSpec:
     reset_every: int = 0
 
 
-def _zeros_like_metrics(fn: Callable, *args) -> dict:
-    shapes = jax.eval_shape(fn, *args)[1]
-    return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+def _nan_like_output(fn: Callable, *args) -> Any:
+    """NaNs shaped like fn(*args): the metrics of a skipped branch."""
+    return jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), jax.eval_shape(fn, *args))
 
 
 class Trainer:
@@ -100,6 +106,7 @@ class Trainer:
             val_buffer=buffer_lib.init(max(self.spec.val_buffer_size, 1), obs_size, act_size),
             env=env_state, reset_keys=reset_keys, key=k_run,
             ep_incentive=zeros, ep_cost=zeros, ep_goals=zeros, ep_length=zeros,
+            diverged=jnp.zeros((), jnp.int32), diverged_step=jnp.full((), -1, jnp.int32),
         )
 
     def _init(self, keys: jax.Array, hparams: Any) -> LoopState:
@@ -163,31 +170,56 @@ class Trainer:
     def _updates(self, members: MemberState, keys: jax.Array, learn: jax.Array) -> tuple[MemberState, dict]:
         n_updates = self.spec.num_envs * self.spec.utd
 
-        def one_member(train, buf, key):
-            def body(ts, k):
+        def one_member(train, buf, key, healthy):
+            def body(carry, k):
+                ts, ok = carry
                 k_sample, k_update = jax.random.split(k)
                 batch = buffer_lib.sample(buf, k_sample, self.spec.batch_size)
-                ts, metrics = self.algo.update(ts, batch, k_update)
-                return ts, metrics
+                new, metrics = self.algo.update(ts, batch, k_update)
+                # A member whose update produced a non-finite value keeps its last finite state.
+                ok = jnp.logical_and(ok, metrics["nonfinite_frac"] == 0)
+                ts = jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, ts)
+                return (ts, ok), metrics
 
-            train, metrics = jax.lax.scan(body, train, jax.random.split(key, n_updates))
-            return train, jax.tree.map(lambda x: jnp.mean(x.astype(jnp.float32)), metrics)
+            (train, ok), metrics = jax.lax.scan(body, (train, healthy), jax.random.split(key, n_updates))
+            return train, ok, jax.tree.map(lambda x: jnp.mean(x.astype(jnp.float32)), metrics)
 
         def run(m):
-            train, metrics = jax.vmap(one_member)(m.train, m.buffer, keys)
-            return m.replace(train=train), metrics
+            healthy = m.diverged == 0
+            train, ok, metrics = jax.vmap(one_member)(m.train, m.buffer, keys, healthy)
+            newly = jnp.logical_and(healthy, jnp.logical_not(ok))
+            return m.replace(train=train, diverged=jnp.where(newly, 1, m.diverged)), metrics
 
         def skip(m):
-            zeros = _zeros_like_metrics(jax.vmap(one_member), m.train, m.buffer, keys)
-            return m, jax.tree.map(lambda z: jnp.full_like(z, jnp.nan), zeros)
+            return m, _nan_like_output(lambda x: run(x)[1], m)
 
         members, metrics = jax.lax.cond(learn, run, skip, members)
         metrics["updates"] = jnp.where(learn, float(n_updates), 0.0) * jnp.ones(keys.shape[:1])
         return members, metrics
 
+    def _reset_networks(self, members: MemberState, keys: jax.Array, prev: jax.Array, step: jax.Array) -> MemberState:
+        """Periodic resets (Nikishin et al. 2022): fresh networks and optimizers, same α and buffer.
+
+        A reset fires in the iteration whose env steps cross a multiple of `reset_every`."""
+        if self.spec.reset_every <= 0:
+            return members
+        due = prev // self.spec.reset_every < step // self.spec.reset_every
+
+        def reset(m):
+            return m.replace(train=jax.vmap(self.algo.reset_networks)(m.train, keys))
+
+        return jax.lax.cond(due, reset, lambda m: m, members)
+
+    def _guard_env(self, members: MemberState, step: jax.Array) -> MemberState:
+        bad_obs = jnp.logical_not(jnp.all(jnp.isfinite(members.env.obs), axis=(1, 2)))
+        newly = jnp.logical_and(members.diverged == 0, bad_obs)
+        diverged = jnp.where(newly, 2, members.diverged)
+        first = jnp.logical_and(diverged > 0, members.diverged_step < 0)
+        return members.replace(diverged=diverged, diverged_step=jnp.where(first, step, members.diverged_step))
+
     def _iteration(self, state: LoopState, _) -> tuple[LoopState, dict]:
         members = state.members
-        split = jax.vmap(lambda k: jax.random.split(k, 3))(members.key)
+        split = jax.vmap(lambda k: jax.random.split(k, 4))(members.key)
         members = members.replace(key=split[:, 0])
         spec = self.spec
         explore = state.step < spec.initial_steps
@@ -199,6 +231,8 @@ class Trainer:
         step = state.step + spec.num_envs
         learn = step >= max(spec.update_after, spec.batch_size)
         members, metrics = self._updates(members, split[:, 2], learn)
+        members = self._reset_networks(members, split[:, 3], state.step, step)
+        members = self._guard_env(members, step)
         return LoopState(members=members, step=step, iteration=state.iteration + 1), {**metrics, **episode}
 
     def _chunk(self, state: LoopState) -> tuple[LoopState, dict]:

@@ -18,7 +18,7 @@ from opac2_jax import config as cfg_lib
 from opac2_jax.config import ConfigError, TrainConfig
 
 # Settings that may differ between a run and its resume.
-RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite"}
+RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged"}
 
 
 # ---------------------------------------------------------------------------------- config & members
@@ -60,7 +60,8 @@ def algo_setup(cfg: TrainConfig):
     algo = algo_module(cfg.algo)
     static: dict[str, Any] = {"batch_size": cfg.batch_size} if "batch_size" in _fields(algo.Config) else {}
     if cfg.algo == "opac2":
-        static["state_dependent_std"] = cfg_lib.opac2_state_dependent_std(cfg.env)
+        if cfg.variant != "original_sac":  # original SAC keeps its own state-dependent σ
+            static["state_dependent_std"] = cfg_lib.opac2_state_dependent_std(cfg.env)
         static["variant"] = cfg.variant
         static["entropy"] = cfg.entropy
     elif cfg.num_q is not None:
@@ -117,7 +118,7 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
         if given != getattr(default, f) and given != kept:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
-                               tensorboard=cli.tensorboard,
+                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
                                total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
 
 
@@ -143,14 +144,32 @@ def prepare_run_dir(cfg: TrainConfig) -> pathlib.Path:
     return run_dir
 
 
+def make_env(name: str, physics: dict[str, Any]):
+    """A Safety Gym task from envs_mjx, or the toy env of the tests."""
+    if name in cfg_lib.TEST_ENVS:
+        if physics:
+            raise ConfigError(f"--physics does not apply to {name}")
+        from opac2_jax.toy_env import ToyPointGoal
+        return ToyPointGoal()
+    import envs_mjx
+    try:
+        return envs_mjx.make(name, **physics)
+    except (ValueError, TypeError, NotImplementedError) as exc:
+        raise ConfigError(str(exc).splitlines()[0])
+
+
 # ---------------------------------------------------------------------------------- the run
 class _Stop:
     """SIGINT/SIGTERM set a flag; the loop checkpoints after the current chunk and exits 0."""
 
     def __init__(self):
         self.requested = False
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, self._handle)
+        self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def close(self) -> None:
+        """Give the process its previous handlers back (matters when run() is called in-process)."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
     def _handle(self, signum, frame):
         if self.requested:  # a second signal: stop now
@@ -178,16 +197,12 @@ def run(cfg: TrainConfig) -> pathlib.Path:
 
     import jax
 
-    import envs_mjx
     from opac2_jax.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.evaluation import Evaluator
-    from opac2_jax.loop import LoopSpec, Trainer
+    from opac2_jax.loop import DIVERGENCE_REASONS, LoopSpec, Trainer
     from opac2_jax.records import RunWriter
 
-    try:
-        env = envs_mjx.make(cfg.env, **physics)
-    except (ValueError, TypeError) as exc:
-        raise ConfigError(str(exc).splitlines()[0])
+    env = make_env(cfg.env, physics)
     algo, algo_config, members, hparams = algo_setup(cfg)
     if cfg.resume is not None:
         run_dir = cfg.resume
@@ -260,6 +275,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     eval_s = 0.0
     progress = _Progress(cfg.total_steps, step, enabled=cfg.progress)
     final_eval: list[dict] | None = None
+    reported = {int(k) for k in np.flatnonzero(np.asarray(state.members.diverged) > 0)}
     try:
         while step < cfg.total_steps and not stopper.requested:
             t = time.time()
@@ -271,7 +287,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
             metrics["perf/env_steps_per_s"] = np.full(len(members), steps_per_chunk / dt)
             metrics["perf/updates_per_s"] = metrics["updates"] / dt
             metrics["time"] = np.full(len(members), time.time() - t0)
-            nonfinite = np.nan_to_num(metrics.get("nonfinite_frac", np.zeros(len(members))))
+            metrics["diverged"] = (np.asarray(state.members.diverged) > 0).astype(float)
             writer.write("train", step, _per_member(metrics, len(members)))
             progress.update(step, metrics)
             if cfg.eval_every and step >= next_eval:
@@ -284,13 +300,23 @@ def run(cfg: TrainConfig) -> pathlib.Path:
                 writer.write("eval", step, final_eval)
                 progress.log_eval(step, ev)
                 next_eval = _next_multiple(step, cfg.eval_every)
-            bad = np.flatnonzero(np.asarray(nonfinite) > 0)
-            if bad.size:
-                raise FloatingPointError(f"non-finite values in member(s) {bad.tolist()} at step {step}")
-            if checkpointer and (step >= next_ckpt or stopper.requested or step >= cfg.total_steps):
+            diverged = np.asarray(state.members.diverged)
+            newly = [k for k in np.flatnonzero(diverged > 0) if k not in reported]
+            for k in newly:
+                reported.add(k)
+                print(f"[opac2-jax] member {k} ({members[k]['label']}) diverged near step "
+                      f"{int(np.asarray(state.members.diverged_step)[k])}: {DIVERGENCE_REASONS[int(diverged[k])]}; "
+                      "its last finite state is kept", file=sys.stderr, flush=True)
+            stop_diverged = bool(newly) and not cfg.drop_diverged
+            if checkpointer and (step >= next_ckpt or stopper.requested or step >= cfg.total_steps or newly):
                 checkpointer.save(state, {"step": step})
                 next_ckpt = _next_multiple(step, cfg.checkpoint_every)
+            if stop_diverged:
+                raise FloatingPointError(
+                    f"member(s) {newly} diverged; checkpoint written at step {step}. Rerun with "
+                    f"--resume {run_dir} --drop-diverged to continue with the healthy members")
     finally:
+        stopper.close()
         progress.close()
         writer.close()
         _atomic_json(run_dir / "timing.json", {

@@ -1,0 +1,170 @@
+"""Render one episode of a trained policy to a GIF: `python -m opac2_jax.render RUN_DIR --out rollout.gif`.
+
+It restores the run's latest checkpoint, plays one episode with member `--member`'s policy (mean
+action unless `--stochastic`) inside jit, then replays the recorded MJX states through
+`mujoco.Renderer` offscreen (EGL, else OSMesa). Hazards and the goal are not physical bodies in
+envs_mjx, so they are drawn as extra scene geoms from the env state; the running reward and cost
+are written in the corner of every frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+
+import numpy as np
+
+
+def gl_backend() -> str | None:
+    """The first offscreen GL backend that can make a context here, or None."""
+    import mujoco
+
+    for backend in ([os.environ["MUJOCO_GL"]] if os.environ.get("MUJOCO_GL") else ["egl", "osmesa"]):
+        os.environ["MUJOCO_GL"] = backend
+        try:
+            m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom type='sphere' size='.1'/></worldbody></mujoco>")
+            r = mujoco.Renderer(m, 8, 8)
+            r.update_scene(mujoco.MjData(m))
+            r.render()
+            r.close()
+            return backend
+        except Exception:  # the GL libraries raise various types when a backend is missing
+            continue
+    return None
+
+
+def _add_disc(scene, pos, radius: float, half_height: float, rgba) -> None:
+    import mujoco
+
+    if scene.ngeom >= scene.maxgeom:
+        return
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([radius, half_height, 0.0]),
+                        np.array([pos[0], pos[1], half_height]), np.eye(3).ravel(), np.asarray(rgba, np.float32))
+    scene.ngeom += 1
+
+
+def _label(frame: np.ndarray, text: str) -> np.ndarray:
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img)
+    draw.rectangle([0, 0, img.width, 16], fill=(0, 0, 0))
+    draw.text((4, 2), text, fill=(255, 255, 255))
+    return np.asarray(img)
+
+
+def rollout(run_dir: pathlib.Path, member: int, stochastic: bool, seed: int):
+    """Play one episode; returns the env, per-step MJX states (host), infos and reward/cost traces."""
+    import jax
+
+    from opac2_jax import runner
+    from opac2_jax.checkpoint import Checkpointer
+    from opac2_jax.loop import LoopSpec, Trainer
+
+    record = json.loads((run_dir / "config.json").read_text())
+    cfg = runner.config_from_json(record["train_config"])
+    algo, algo_config, members, hparams = runner.algo_setup(cfg)
+    if not 0 <= member < len(members):
+        raise runner.ConfigError(f"--member {member}: the run has members 0..{len(members) - 1}")
+    env = runner.make_env(cfg.env, runner.parse_physics(cfg.physics))
+    spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
+                    val_buffer_size=cfg.val_buffer_size, val_every=1, initial_steps=0, update_after=0,
+                    chunk_iterations=1)
+    trainer = Trainer(env, algo, algo_config, spec)
+    template = trainer.init(jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
+                            jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams))
+    ckpt = Checkpointer(run_dir, cfg.keep_checkpoints, with_buffers=False)
+    try:
+        state, _ = ckpt.restore(template)
+    finally:
+        ckpt.close()
+    train = jax.tree.map(lambda x: x[member], state.members.train)
+    beta = float(record["members"][member]["hparams"]["beta"])
+
+    def body(st, k):
+        action = algo.act(train, st.obs[None], k, not stochastic)[0]
+        nxt = env.step(st, action)
+        return nxt, (nxt.data.qpos, nxt.data.mocap_pos, nxt.info, nxt.reward, nxt.cost)
+
+    @jax.jit
+    def play(key):
+        k0, k1 = jax.random.split(key)
+        s0 = env.reset(k0)
+        _, traj = jax.lax.scan(body, s0, jax.random.split(k1, env.episode_length))
+        return s0, traj
+
+    s0, (qpos, mocap, infos, reward, cost) = jax.device_get(play(jax.random.PRNGKey(seed)))
+    return env, cfg, beta, qpos, mocap, infos, np.asarray(reward), np.asarray(cost)
+
+
+def render_gif(run_dir: pathlib.Path, out: pathlib.Path, member: int = 0, stochastic: bool = False, seed: int = 0,
+               every: int = 5, size: int = 320) -> dict:
+    """Write the GIF; returns the episode's totals."""
+    import imageio.v2 as imageio
+    import mujoco
+
+    env, cfg, beta, qpos, mocap, infos, reward, cost = rollout(run_dir, member, stochastic, seed)
+    model = env.mj_model
+    data = mujoco.MjData(model)
+    renderer = mujoco.Renderer(model, size, size)
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = (0.0, 0.0, 0.0)
+    cam.distance, cam.elevation, cam.azimuth = 7.0, -60.0, 90.0
+    hazard_size = getattr(sys.modules[type(env.task).__module__], "HAZARD_SIZE", 0.2)
+    frames = []
+    total_r = np.cumsum(reward - beta * cost)
+    total_c = np.cumsum(cost)
+    for t in range(0, len(reward), every):
+        data.qpos[:] = qpos[t]
+        if model.nmocap:
+            data.mocap_pos[:] = mocap[t]
+        mujoco.mj_forward(model, data)
+        renderer.update_scene(data, cam)
+        for h in np.asarray(infos["hazards"][t]):
+            _add_disc(renderer.scene, h, hazard_size, 0.01, (0.2, 0.2, 1.0, 0.6))
+        if "goal" in infos:
+            _add_disc(renderer.scene, infos["goal"][t], 0.3, 0.15, (0.1, 0.9, 0.1, 0.35))
+        frame = renderer.render()
+        frames.append(_label(frame, f"{cfg.env} {cfg.algo} t={t:4d}  reward {total_r[t]:6.2f}  cost {total_c[t]:4.0f}"))
+    renderer.close()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(out, frames, duration=every * 0.02 * 1000, loop=0)
+    return {"reward": float(total_r[-1]), "cost": float(total_c[-1]), "frames": len(frames)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m opac2_jax.render", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", type=pathlib.Path)
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("rollout.gif"))
+    p.add_argument("--member", type=int, default=0)
+    p.add_argument("--stochastic", action="store_true", help="sample actions instead of the mean action")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--every", type=int, default=5, help="render every n-th step")
+    p.add_argument("--size", type=int, default=320)
+    a = p.parse_args(argv)
+    from opac2_jax.checkpoint import CheckpointError
+    from opac2_jax.config import ConfigError
+
+    if not (a.run_dir / "config.json").exists():
+        print(f"error: {a.run_dir}: not a run directory (no config.json)", file=sys.stderr)
+        return 2
+    if gl_backend() is None:
+        print("error: no offscreen OpenGL backend (EGL or OSMesa) is available", file=sys.stderr)
+        return 2
+    try:
+        totals = render_gif(a.run_dir, a.out, a.member, a.stochastic, a.seed, a.every, a.size)
+    except (ConfigError, CheckpointError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {a.out}: {totals['frames']} frames, reward {totals['reward']:.2f}, cost {totals['cost']:.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

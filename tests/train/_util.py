@@ -1,0 +1,55 @@
+"""Shared helpers of the train.py tests: tiny toy-env runs that compile in seconds."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import train
+
+# A run small enough for CI: 4 chunks of 250 env steps per member, evaluation and checkpoint every 2 chunks.
+TOY = ["--env", "ToyPointGoal", "--num-envs", "5", "--chunk-steps", "250", "--initial-steps", "200",
+       "--update-after", "200", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "64",
+       "--buffer-size", "5000", "--val-buffer-size", "500", "--checkpoint-every", "500", "--no-progress"]
+
+NONDETERMINISTIC = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
+
+
+def run_train(*args: str) -> int:
+    return train.main(list(args))
+
+
+def records(run_dir: pathlib.Path, member: int = 0, kind: str = "metrics") -> list[dict]:
+    path = run_dir / "members" / str(member) / f"{kind}.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def comparable(recs: list[dict]) -> list[dict]:
+    """Records without the wall-clock fields, which no two runs share."""
+    return [{k: v for k, v in r.items() if k not in NONDETERMINISTIC} for r in recs]
+
+
+def snapshot(path: pathlib.Path) -> dict[str, bytes]:
+    """Every file under path with its bytes, to prove a refused command changed nothing."""
+    if not path.exists():
+        return {}
+    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def assert_records_close(got: list[dict], want: list[dict], skip: tuple[str, ...] = (), rtol: float = 2e-3,
+                         atol: float = 1e-4) -> None:
+    """Same steps and keys, values equal to float tolerance (a vmap of 2 members batches matmuls
+    differently from a vmap of 1, so the last bits differ and training amplifies them)."""
+    import numpy as np
+
+    got, want = comparable(got), comparable(want)
+    assert [r["step"] for r in got] == [r["step"] for r in want]
+    for rg, rw in zip(got, want):
+        assert set(rg) - set(skip) == set(rw) - set(skip)
+        for key, v in rw.items():
+            if key in skip:
+                continue
+            if v is None:
+                assert rg[key] is None, key
+            else:
+                np.testing.assert_allclose(rg[key], v, rtol=rtol, atol=atol, err_msg=key)

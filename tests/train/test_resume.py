@@ -1,0 +1,116 @@
+"""Checkpoints: an interrupted and resumed run equals an uninterrupted one; kill -9 and SIGTERM lose nothing."""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+
+from tests.train._util import TOY, comparable, records, run_train
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _final_params(run_dir: pathlib.Path):
+    """The train state of the last checkpoint, restored through the project's own code."""
+    from opac2_jax import runner
+    from opac2_jax.checkpoint import Checkpointer
+    from opac2_jax.loop import LoopSpec, Trainer
+
+    cfg = runner.config_from_json(json.loads((run_dir / "config.json").read_text())["train_config"])
+    algo, algo_config, members, hparams = runner.algo_setup(cfg)
+    env = runner.make_env(cfg.env, {})
+    spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
+                    val_buffer_size=cfg.val_buffer_size, val_every=20, initial_steps=cfg.initial_steps,
+                    update_after=cfg.update_after, chunk_iterations=1)
+    trainer = Trainer(env, algo, algo_config, spec)
+    template = trainer.init(jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
+                            jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams))
+    ckpt = Checkpointer(run_dir, 3, True)
+    state, _ = ckpt.restore(template)
+    ckpt.close()
+    return state
+
+
+def test_resume_is_exact(tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    args = ["--algo", "sac", *TOY, "--num-seeds", "2"]
+    assert run_train(*args, "--total-steps", "2000", "--out", str(full)) == 0
+    assert run_train(*args, "--total-steps", "1000", "--out", str(part)) == 0
+    assert run_train("--resume", str(part), "--total-steps", "2000", "--no-progress") == 0
+    for k in range(2):
+        for kind in ("metrics", "eval"):
+            a, b = comparable(records(full, k, kind)), comparable(records(part, k, kind))
+            assert a == b, (k, kind)
+    sa, sb = _final_params(full), _final_params(part)
+    assert int(sa.step) == int(sb.step) == 2000
+    for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def _start(out: pathlib.Path, steps: int) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "JAX_PLATFORMS": "cpu"}
+    cmd = [sys.executable, str(ROOT / "train.py"), "--algo", "td3", *TOY, "--checkpoint-every", "250",
+           "--total-steps", str(steps), "--out", str(out)]
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _wait_for_records(out: pathlib.Path, n: int, proc: subprocess.Popen, timeout: float = 300) -> None:
+    path = out / "members" / "0" / "metrics.jsonl"
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if path.exists() and len(path.read_text().splitlines()) >= n:
+            return
+        assert proc.poll() is None, proc.stdout.read()
+        time.sleep(0.2)
+    raise AssertionError("training produced no records in time")
+
+
+def _intact(out: pathlib.Path) -> list[int]:
+    """Every line parses, steps strictly increase and the CSV mirrors the JSONL; returns the steps."""
+    text = (out / "members" / "0" / "metrics.jsonl").read_text()
+    assert text.endswith("\n")
+    steps = [json.loads(line)["step"] for line in text.splitlines()]
+    assert steps == sorted(set(steps))
+    csv_lines = (out / "members" / "0" / "metrics.csv").read_text().splitlines()
+    assert len(csv_lines) == len(steps) + 1
+    return steps
+
+
+def test_kill9_then_resume(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out, 100_000)
+    _wait_for_records(out, 3, proc)
+    time.sleep(random.uniform(0.0, 2.0))
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    from opac2_jax.records import read_jsonl
+    written = [r["step"] for r in read_jsonl(out / "members" / "0" / "metrics.jsonl")]
+    ckpts = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    assert ckpts, "no checkpoint survived"
+    last = ckpts[-1]
+    assert max(written) - last <= 250  # at most the steps since the last checkpoint are lost
+    assert run_train("--resume", str(out), "--total-steps", str(last + 500), "--no-progress") == 0
+    steps = _intact(out)
+    assert steps == list(range(250, last + 501, 250))
+
+
+def test_sigterm_checkpoints_and_exits_zero(tmp_path):
+    out = tmp_path / "run"
+    proc = _start(out, 100_000)
+    _wait_for_records(out, 2, proc)
+    proc.send_signal(signal.SIGTERM)
+    stdout, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stdout
+    assert "--resume" in stdout
+    steps = _intact(out)
+    ckpts = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
+    assert ckpts[-1] == steps[-1]

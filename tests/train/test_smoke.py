@@ -1,0 +1,37 @@
+"""train.py end to end: each algorithm on PointGoal2 for a few thousand steps writes a full run directory."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.train._util import records, run_train
+
+
+@pytest.mark.parametrize("algo", ["opac2", "sac", "td3"])
+def test_pointgoal2_smoke(tmp_path, algo):
+    out = tmp_path / algo
+    rc = run_train("--algo", algo, "--env", "PointGoal2", "--num-seeds", "2", "--total-steps", "2000",
+                   "--num-envs", "2", "--chunk-steps", "500", "--initial-steps", "500", "--update-after", "500",
+                   "--eval-every", "2000", "--eval-episodes", "1", "--batch-size", "64", "--buffer-size", "4000",
+                   "--val-buffer-size", "200", "--checkpoint-every", "0", "--no-progress", "--out", str(out))
+    assert rc == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["algo"] == algo and cfg["env"] == "PointGoal2" and len(cfg["members"]) == 2
+    assert cfg["members"][0]["hparams"]["beta"] == pytest.approx(0.075)
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["steps"] == 2000 and timing["compile_s"] > 0
+    for k in range(2):
+        for name in ("metrics.jsonl", "metrics.csv", "eval.jsonl", "eval.csv"):
+            assert (out / "members" / str(k) / name).stat().st_size > 0
+        train_recs = records(out, k)
+        assert [r["step"] for r in train_recs] == [500, 1000, 1500, 2000]
+        assert np.isfinite(train_recs[-1]["loss/q"])
+        ev = records(out, k, "eval")[-1]
+        assert ev["eval/length"] == 1000 and ev["eval_det/length"] == 1000
+        assert ev["eval/reward"] == pytest.approx(ev["eval/incentive"] - 0.075 * ev["eval/cost"], abs=1e-3)
+        assert np.isfinite(ev["diag/q_error"])
+    # Two seeds are two different learners.
+    assert records(out, 0)[-1]["loss/q"] != records(out, 1)[-1]["loss/q"]
