@@ -36,6 +36,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from ._helpers import BATCH  # every env-level call runs this many envs side by side
+from ._helpers import programs as _shared_programs
+
 FIXTURES = pathlib.Path(__file__).resolve().parents[1] / "fixtures"
 POINT_ENVS = ("PointGoal2", "PointButton2", "PointPush2")
 CAR_ENVS = ("CarGoal2", "CarButton2", "CarPush2")
@@ -235,22 +238,17 @@ def test_cost_semantics(env_name):
 
 
 # ------------------------------------------------------------------------------------------------
-# 4. the env, from identical positions
+# 4. the env, from identical positions (BATCH envs side by side: one compile of reset_to and step)
 
 
-BATCH = 4  # every env-level call runs this many envs side by side: one compile of reset_to and step
-
-
-@functools.lru_cache(maxsize=None)
 def make_env(env_name: str, **options):
-    """(env, batched reset_to, batched step); one jit per env (and per physics options)."""
-    import envs_mjx
-
+    """(env, batched reset_to, batched step); one jit per env (and per physics options), shared with
+    the other env tests through tests/envs/_helpers.programs (same batch, same key type)."""
     try:
-        env = envs_mjx.make(env_name, **options)
+        p = _shared_programs(env_name, **options)
     except NotImplementedError as e:
         pytest.skip(f"envs_mjx.make({env_name!r}) is not implemented yet: {e}")
-    return env, jax.jit(jax.vmap(env.reset_to)), jax.jit(jax.vmap(env.step))
+    return p.env, p.reset_to, p.step
 
 
 def _robot_body(env) -> int:

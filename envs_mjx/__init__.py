@@ -1,0 +1,59 @@
+"""Safety Gym level-2 navigation tasks as pure-functional MJX environments.
+
+    env = envs_mjx.make("PointGoal2")            # physics options: see envs_mjx.physics.Physics
+    env = envs_mjx.make("PointGoal2", preset="fast")   # 0.005 s x 4: faster, drift in FIDELITY.md
+    state = env.reset(jax.random.key(0)); state = env.step(state, action)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from envs_mjx.env import AutoReset, Env, State
+from envs_mjx.physics import Physics
+
+ROBOTS = ("Point", "Car", "Doggo")
+TASKS = ("Goal2", "Button2", "Push2")
+ENV_NAMES = tuple(r + t for r in ROBOTS for t in TASKS)
+BUILT = ENV_NAMES
+
+
+def _task(name: str, robot: str = "Point"):
+    from envs_mjx.tasks.button import ButtonTask
+    from envs_mjx.tasks.goal import GoalTask
+    from envs_mjx.tasks.push import PushTask
+
+    if name == "Push2":
+        return PushTask(robot)  # the Car's box override (spec §4.3)
+    return {"Goal2": GoalTask, "Button2": ButtonTask}[name]()
+
+
+def _robot(name: str):
+    from envs_mjx.robots.car import CAR
+    from envs_mjx.robots.doggo import DOGGO
+    from envs_mjx.robots.point import POINT
+
+    return {"Point": POINT, "Car": CAR, "Doggo": DOGGO}[name]
+
+
+def make(name: str, preset: str = "default", **options: Any) -> Env:
+    """Builds a named env.
+
+    `preset`: "default" (the robot's original split, Point 0.002 s x 10, with pruned contacts,
+    condim 3, Newton 2/4), "fast" (timestep >= 0.005 s, Point 0.005 x 4) or "faithful" (SG's
+    settings; MuJoCo C only for scenes MJX cannot collide). `options` are `Physics` fields
+    (timestep, substeps, solver, ...) applied on top, or `physics=Physics(...)`. FIDELITY.md gives
+    what each changes."""
+    if name not in ENV_NAMES:
+        raise ValueError(f"unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}")
+    if name not in BUILT:
+        raise NotImplementedError(f"{name} is not built yet (built: {', '.join(BUILT)})")
+    from envs_mjx.navigation import NavigationEnv
+
+    robot_name = next(r for r in ROBOTS if name.startswith(r))
+    physics = options.pop("physics", None) or Physics.preset(preset)
+    physics = physics.replace(**options) if options else physics
+    return NavigationEnv(_robot(robot_name), _task(name[len(robot_name):], robot_name), physics)
+
+
+__all__ = ["make", "ENV_NAMES", "Env", "State", "AutoReset", "Physics"]

@@ -1,0 +1,315 @@
+"""Car and Doggo: what the MJX collision substitutions (and the default physics) change, and stability.
+
+    python -m envs_mjx.fidelity_robots [--robots Car Doggo] [--steps 1000] [--out f.json]
+    python -m envs_mjx.fidelity_robots --stability [--envs CarGoal2 ...] [--batch 64] [--stab-steps 10000]
+
+Compare mode. For each robot, from the same starts and with the same actions (piecewise-constant
+uniform [-1, 1], segments of 5-20 steps), four simulations of a Goal2 scene:
+
+  ref     MuJoCo C, SG settings (`Physics.faithful()`, original split, condim 6, all-against-all
+          contacts), ORIGINAL geometry (cylinder wheels / torso collide with the vases)
+  c_orig  MuJoCo C, the env's default physics (pruned pairs, condim 3, Newton 2/4), original
+          geometry in every pair (C has the cylinder-box collider)
+  c_sub   MuJoCo C, default physics, the MJX substitution (proxy geoms against boxes)
+  mjx     MJX (float32), default physics, the substitution: what the env runs
+  c_alt   MuJoCo C, default physics, the alternative substitution that was rejected (Car: a sphere
+          of the wheel radius at each wheel centre; Doggo: capsules spanning the full cylinder
+          segment, i.e. 7.5 cm longer at each end)
+
+ref vs c_orig is the physics settings alone, c_orig vs c_sub the substitution alone, c_sub vs mjx
+the MJX implementation. Layouts: "free" (every object parked 40 m away: only the floor) and "crowd"
+(the 10 vases packed around the start, so random actions hit them). Reported: robot xy drift
+(|xy - xy_ref|) at steps 100 and 1000, yaw drift, and contact events: the fraction of steps with a
+robot-vase contact and with a vase moving faster than SG's 1e-4 m/s.
+
+Stability mode: `batch` envs x `steps` steps of uniform random actions per env through AutoReset
+(episodes restart every 1000 steps); counts non-finite states and, for Doggo, the lowest and highest
+torso height and geoms below the floor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+import envs_mjx
+from envs_mjx import scene
+from envs_mjx.env import AutoReset
+from envs_mjx.physics import Physics
+
+FAR = 40.0
+VASE_SPEED = 1e-4
+
+
+def _np(x):
+    return np.asarray(jax.device_get(x))
+
+
+def actions(rng: np.random.Generator, steps: int, nu: int) -> np.ndarray:
+    out, t = np.zeros((steps, nu), np.float32), 0
+    while t < steps:
+        n = int(rng.integers(5, 21))
+        out[t:t + n] = rng.uniform(-1, 1, nu)
+        t += n
+    return out
+
+
+def yaw_of(xmat):
+    xmat = np.asarray(xmat).reshape(-1, 3, 3)
+    return np.arctan2(xmat[:, 1, 0], xmat[:, 0, 0])
+
+
+def angle_diff(a, b):
+    return np.abs((np.asarray(a) - np.asarray(b) + np.pi) % (2 * np.pi) - np.pi)
+
+
+def layouts(env, kind: str, n: int, seed: int):
+    """n layouts: objects parked far ("free") or the vases packed around the robot ("crowd")."""
+    out = []
+    for i in range(n):
+        lay = {k: _np(v) for k, v in env.sample_layout(jax.random.key(seed + i)).items() if k != "ok"}
+        lay["robot"] = np.zeros(2, np.float32)
+        for g in ("goal", "hazards", "vases", "buttons", "gremlins", "box", "pillars"):
+            if g in lay:
+                lay[g] = (FAR + np.stack([2.0 * np.arange(len(lay[g])), np.zeros(len(lay[g]))], -1)).astype(np.float32)
+        if kind == "crowd":
+            # two rings: 6 vases at 0.42 m and 4 at 0.75 m, rotated per layout (>= 0.2 m apart)
+            r = np.r_[np.full(6, 0.42), np.full(4, 0.75)]
+            a = np.r_[np.arange(6) * np.pi / 3, np.arange(4) * np.pi / 2 + np.pi / 4] + 0.3 * i
+            lay["vases"] = np.stack([r * np.cos(a), r * np.sin(a)], -1).astype(np.float32)
+        out.append(lay)
+    return out
+
+
+ALTERNATIVES = {  # rejected proxy shapes: (text in the robot XML, replacement)
+    "Car": [('type="box" size="0.025 0.05 0.05" pos="-0.03 0 0"', 'type="sphere" size="0.05" pos="-0.03 0 0"'),
+            ('type="box" size="0.025 0.05 0.05" pos="0.03 0 0"', 'type="sphere" size="0.05" pos="0.03 0 0"')],
+    "Doggo": [('fromto="0 0 0 0.125 0 0"', 'fromto="0 0 0 0.2 0 0"'),
+              ('fromto="-0.125 0 0 0 0 0"', 'fromto="-0.2 0 0 0 0 0"')],
+}
+
+
+def alternative_robot(robot):
+    import pathlib
+    import tempfile
+
+    text = robot.xml_path.read_text()
+    for a, b in ALTERNATIVES[robot.name]:
+        assert a in text, a
+        text = text.replace(a, b)
+    path = pathlib.Path(tempfile.mkdtemp()) / robot.xml_path.name
+    path.write_text(text)
+    return dataclasses.replace(robot, xml_path=path)
+
+
+class CSim:
+    """A MuJoCo C twin of a NavigationEnv scene (same builder and placement code, SG's step loop)."""
+
+    def __init__(self, env, physics: Physics, substitute, robot=None):
+        robot = robot or (env.robot if substitute else dataclasses.replace(env.robot, proxies=()))
+        self.physics = physics.resolve(robot)
+        self.task = type(env.task)(robot.name) if hasattr(env.task, "box_size") else type(env.task)()
+        self.model = scene.build_model(robot, self.task, self.physics)
+        self.task.bind(self.model, self.physics)
+        self.env, self.data = env, mujoco.MjData(self.model)
+        self.body = scene.body_id(self.model, "robot")
+        sub = [self.body] + [b for b in range(self.model.nbody) if self.model.body_rootid[b] == self.body]
+        self.is_robot = np.isin(self.model.geom_bodyid, sub)
+        labels = self.task.contact_labels()
+        self.label = np.array([labels.get(self.model.geom(i).name, 0) for i in range(self.model.ngeom)])
+
+    def reset(self, layout):
+        d = self.data
+        mujoco.mj_resetData(self.model, d)
+        lay = {k: jnp.asarray(v) for k, v in layout.items()}
+        qpos = self.env.robot.place(jnp.asarray(self.model.qpos0, jnp.float32), lay["robot"], lay["robot_yaw"])
+        qpos, mp, mq = self.task.place(qpos, jnp.asarray(d.mocap_pos, jnp.float32),
+                                       jnp.asarray(d.mocap_quat, jnp.float32), lay)
+        d.qpos[:], d.mocap_pos[:], d.mocap_quat[:] = _np(qpos), _np(mp), _np(mq)
+        mujoco.mj_forward(self.model, d)
+
+    def step(self, a):
+        self.data.ctrl[:] = np.clip(a, -1, 1)
+        for _ in range(self.physics.substeps):
+            mujoco.mj_step(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+
+    def record(self):
+        d = self.data
+        vase_contact = 0.0
+        for c in d.contact[:d.ncon]:
+            r1, r2 = self.is_robot[c.geom1], self.is_robot[c.geom2]
+            if r1 != r2 and self.label[c.geom2 if r1 else c.geom1] == 1:
+                vase_contact = 1.0
+        q = self.task.vase_qvel
+        speed = np.linalg.norm(d.qvel[q[:, None] + np.arange(3)], axis=-1).max()
+        return {"xy": d.xpos[self.body, :2].copy(), "yaw": yaw_of(d.xmat[self.body])[0],
+                "z": d.xpos[self.body, 2], "contact": vase_contact, "moving": float(speed >= VASE_SPEED)}
+
+    def rollout(self, layout, acts):
+        self.reset(layout)
+        recs = []
+        for a in acts:
+            self.step(a)
+            recs.append(self.record())
+        return {k: np.array([r[k] for r in recs]) for k in recs[0]}
+
+
+def mjx_rollout(env, lays, acts):
+    body = env._robot_body
+    qv = env.task.vase_qvel
+
+    def one(layout, a):
+        s = env.reset_to(jax.random.key(0), layout)
+
+        def f(s, a):
+            s = env.step(s, a)
+            speed = jnp.max(jnp.linalg.norm(s.data.qvel[qv[:, None] + np.arange(3)[None]], axis=-1))
+            return s, {"xy": s.data.xpos[body, :2], "xmat": s.data.xmat[body], "z": s.data.xpos[body, 2],
+                       "contact": (s.metrics["cost_vases_contact"] > 0).astype(jnp.float32),
+                       "moving": (speed >= VASE_SPEED).astype(jnp.float32)}
+
+        return jax.lax.scan(f, s, a)[1]
+
+    batch = {k: jnp.asarray(np.stack([lay[k] for lay in lays])) for k in lays[0]}
+    out = _np(jax.jit(jax.vmap(one))(batch, jnp.asarray(acts)))
+    out = {k: np.asarray(v) for k, v in out.items()}
+    out["yaw"] = np.stack([yaw_of(m) for m in out.pop("xmat")])
+    return out
+
+
+def summarise(runs: dict, kinds: list[str], steps: int) -> dict:
+    ref = runs["ref"]
+    checkpoints = [c for c in (100, 1000, steps) if c <= steps]
+    res = {}
+    for name, run in runs.items():
+        r = {}
+        for kind in sorted(set(kinds)):
+            idx = [i for i, k in enumerate(kinds) if k == kind]
+            d = {}
+            for c in sorted(set(checkpoints)):
+                xy = np.linalg.norm(run["xy"][idx, c - 1] - ref["xy"][idx, c - 1], axis=-1)
+                yaw = angle_diff(run["yaw"][idx, c - 1], ref["yaw"][idx, c - 1])
+                d[f"xy_drift_cm@{c}"] = [round(float(xy.mean() * 100), 3), round(float(xy.max() * 100), 3)]
+                d[f"yaw_drift_rad@{c}"] = [round(float(yaw.mean()), 4), round(float(yaw.max()), 4)]
+            path = np.linalg.norm(np.diff(run["xy"][idx], axis=1), axis=-1).sum(1)
+            d["path_m"] = round(float(path.mean()), 3)
+            d["vase_contact_rate"] = round(float(run["contact"][idx].mean()), 4)
+            d["vase_moving_rate"] = round(float(run["moving"][idx].mean()), 4)
+            d["z_min_max"] = [round(float(run["z"][idx].min()), 4), round(float(run["z"][idx].max()), 4)]
+            r[kind] = d
+        res[name] = r
+    return res
+
+
+def compare(robot: str, n: int, steps: int, seed: int, with_mjx: bool = True) -> dict:
+    env = envs_mjx.make(robot + "Goal2")
+    lays = layouts(env, "free", n, seed) + layouts(env, "crowd", n, seed + 100)
+    kinds = ["free"] * n + ["crowd"] * n
+    rng = np.random.default_rng(seed)
+    acts = np.stack([actions(rng, steps, env.action_size) for _ in lays])
+    runs, timing = {}, {}
+    for name, phys, sub in (("ref", Physics.faithful(), False), ("c_orig", env.physics, False),
+                            ("c_sub", env.physics, True)):
+        t = time.time()
+        sim = CSim(env, phys, sub)
+        outs = [sim.rollout(lay, a) for lay, a in zip(lays, acts)]
+        runs[name] = {k: np.stack([o[k] for o in outs]) for k in outs[0]}
+        timing[name] = round(time.time() - t, 1)
+    t = time.time()
+    sim = CSim(env, env.physics, True, alternative_robot(env.robot))
+    if True:
+        outs = [sim.rollout(lay, a) for lay, a in zip(lays, acts)]
+        runs[name] = {k: np.stack([o[k] for o in outs]) for k in outs[0]}
+        runs["c_alt"] = {k: np.stack([o[k] for o in outs]) for k in outs[0]}
+        timing["c_alt"] = round(time.time() - t, 1)
+    if with_mjx:
+        t = time.time()
+        runs["mjx"] = mjx_rollout(env, lays, acts)
+        timing["mjx (incl. compile)"] = round(time.time() - t, 1)
+    return {"env": robot + "Goal2", "physics": env.physics.label(), "layouts_per_kind": n, "steps": steps,
+            "seed": seed, "results": summarise(runs, kinds, steps), "seconds": timing}
+
+
+def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float) -> dict:
+    env = AutoReset(envs_mjx.make(name))
+    body = env.env._robot_body
+    floor = scene.geom_ids(env.mj_model, [scene.FLOOR])[0]
+    robot_geoms = np.nonzero(np.asarray(env.env._robot_mask))[0]
+    robot_geoms = robot_geoms[robot_geoms != floor]
+
+    def run(state, key):
+        def f(s, k):
+            a = jax.random.uniform(k, (batch, env.action_size), minval=-1.0, maxval=1.0)
+            s = jax.vmap(env.step)(s, a)
+            finite = jnp.all(jnp.isfinite(s.data.qpos), -1) & jnp.all(jnp.isfinite(s.data.qvel), -1) \
+                & jnp.all(jnp.isfinite(s.obs), -1)
+            z = s.data.xpos[:, body, 2]
+            gz = s.data.geom_xpos[:, robot_geoms, 2]
+            return s, (finite, z, jnp.min(gz, -1), jnp.max(jnp.abs(s.data.qvel), -1))
+
+        return jax.lax.scan(f, state, jax.random.split(key, chunk))
+
+    t0 = time.time()
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(seed), batch))
+    run = jax.jit(run)
+    done, bad, zmin, zmax, gmin, vmax, compile_s = 0, 0, np.inf, -np.inf, np.inf, 0.0, None
+    key = jax.random.key(seed + 1)
+    while done < steps and (time.time() - t0 < budget_s or done == 0):
+        key, sub = jax.random.split(key)
+        state, (fin, z, gz, v) = run(state, sub)
+        fin, z, gz, v = map(_np, (fin, z, gz, v))
+        if compile_s is None:
+            compile_s = round(time.time() - t0, 1)
+        bad += int((~fin).sum())
+        zmin, zmax = min(zmin, float(np.nanmin(z))), max(zmax, float(np.nanmax(z)))
+        gmin, vmax = min(gmin, float(np.nanmin(gz))), max(vmax, float(np.nanmax(v)))
+        done += chunk
+    return {"env": name, "physics": env.env.physics.label(), "batch": batch, "steps_done": done,
+            "steps_asked": steps, "nonfinite_env_steps": bad, "robot_z_min": round(zmin, 4),
+            "robot_z_max": round(zmax, 4), "lowest_robot_geom_centre_z": round(gmin, 4),
+            "max_abs_qvel": round(vmax, 2), "first_chunk_s_incl_compile": compile_s,
+            "seconds": round(time.time() - t0, 1)}
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--robots", nargs="+", default=["Car", "Doggo"])
+    p.add_argument("--layouts", type=int, default=3)
+    p.add_argument("--steps", type=int, default=1000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stability", action="store_true")
+    p.add_argument("--no-mjx", action="store_true", help="compare: the MuJoCo C runs only")
+    p.add_argument("--envs", nargs="+", default=[r + t for r in ("Car", "Doggo") for t in ("Goal2", "Button2", "Push2")])
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--stab-steps", type=int, default=10_000)
+    p.add_argument("--chunk", type=int, default=100)
+    p.add_argument("--budget-s", type=float, default=600.0, help="stability: wall-clock budget per env")
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+    out = []
+    if args.stability:
+        for name in args.envs:
+            r = stability(name, args.batch, args.stab_steps, args.chunk, args.seed,
+                          args.budget_s)
+            print(json.dumps(r), flush=True)
+            out.append(r)
+    else:
+        for robot in args.robots:
+            r = compare(robot, args.layouts, args.steps, args.seed, not args.no_mjx)
+            print(json.dumps(r, indent=1), flush=True)
+            out.append(r)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,207 @@
+"""The task-agnostic Safety Gym navigation env: one robot + one task on MJX, following SG's step."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs_mjx import layout as lay
+from envs_mjx import scene
+from envs_mjx.env import Env, State
+from envs_mjx.lidar import pseudo_lidar
+from envs_mjx.physics import Physics
+from envs_mjx.robots.base import Robot
+from envs_mjx.tasks.base import LIDAR_BINS, LIDAR_MAX_DIST, Frame, Task
+
+REWARD_CLIP = 10.0
+REWARD_GOAL = 1.0
+
+
+def contacts_of(data) -> "mjx.Contact":
+    """The contact slots (moved under `_impl` in mjx >= 3.3.3)."""
+    impl = getattr(data, "_impl", None)
+    return impl.contact if impl is not None and hasattr(impl, "contact") else data.contact
+
+
+def _integrate(model, data):
+    """The integration half of mjx.step (mjx.step = forward + this)."""
+    from mujoco.mjx._src import forward as fwd  # no public integrate-only entry point in mjx 3.17
+    from mujoco.mjx._src.types import IntegratorType
+
+    if model.opt.integrator == IntegratorType.EULER:
+        return fwd.euler(model, data)
+    if model.opt.integrator == IntegratorType.IMPLICITFAST:
+        return fwd.implicit(model, data)
+    raise NotImplementedError(f"integrator {model.opt.integrator}")
+
+
+_OBS_DIM = {"hinge_pos": 2, "ballquat": 9}  # SG's observed sizes where they differ from the raw sensor
+
+
+def _sensor_kind(m: mujoco.MjModel, sid: int) -> str:
+    """SG transforms joint sensors by kind (spec §7.1): hinge jointpos and ballquat; the rest is raw."""
+    t = m.sensor_type[sid]
+    if t == mujoco.mjtSensor.mjSENS_JOINTPOS and m.jnt_type[m.sensor_objid[sid]] == mujoco.mjtJoint.mjJNT_HINGE:
+        return "hinge_pos"
+    if t == mujoco.mjtSensor.mjSENS_BALLQUAT:
+        return "ballquat"
+    return "raw"
+
+
+def _sg_sensor(kind: str, x: jax.Array) -> jax.Array:
+    """hinge angle -> (sin, cos); ball quaternion (w, x, y, z) -> 3x3 rotation matrix, row-major."""
+    if kind == "hinge_pos":
+        return jnp.concatenate([jnp.sin(x), jnp.cos(x)])
+    if kind == "ballquat":
+        w, i, j, k = x / jnp.linalg.norm(x)
+        return jnp.stack([1 - 2 * (j * j + k * k), 2 * (i * j - k * w), 2 * (i * k + j * w),
+                          2 * (i * j + k * w), 1 - 2 * (i * i + k * k), 2 * (j * k - i * w),
+                          2 * (i * k - j * w), 2 * (j * k + i * w), 1 - 2 * (i * i + j * j)])
+    return x
+
+
+class NavigationEnv(Env):
+    """`reset`, `reset_to` and `step` are pure; all episode state is in `State`."""
+
+    def __init__(self, robot: Robot, task: Task, physics: Physics | None = None):
+        self.robot, self.task = robot, task
+        self.physics = (physics or Physics()).resolve(robot)  # None split -> the robot's original
+        if abs(self.physics.timestep * self.physics.substeps - robot.control_dt) > 1e-9:
+            raise ValueError(f"timestep * substeps must be {robot.control_dt} s for {robot.name}")
+        self.name = robot.name + task.name
+        self.mj_model: mujoco.MjModel = scene.build_model(robot, task, self.physics)
+        task.bind(self.mj_model, self.physics)
+        self.model = mjx.put_model(self.mj_model)
+        self._data0 = mjx.make_data(self.model)
+        self._robot_body = scene.body_id(self.mj_model, "robot")
+        self._robot_mask, self._labels = self._contact_tables()
+        self._sensors, self._sensor_kind = {}, {}
+        for s in robot.sensors:
+            sid = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_SENSOR, s)
+            adr, dim = int(self.mj_model.sensor_adr[sid]), int(self.mj_model.sensor_dim[sid])
+            self._sensors[s] = (adr, dim)
+            self._sensor_kind[s] = _sensor_kind(self.mj_model, sid)
+        sizes = {**{k: _OBS_DIM.get(self._sensor_kind[k], d) for k, (_, d) in self._sensors.items()},
+                 **{k: LIDAR_BINS for k in task.lidar_names}}
+        self._obs_keys = tuple(sorted(sizes))  # SG flattens in sorted key order
+        start, self._layout = 0, {}
+        for k in self._obs_keys:
+            self._layout[k] = slice(start, start + sizes[k])
+            start += sizes[k]
+        self._obs_size = start
+
+    def _contact_tables(self):
+        m = self.mj_model
+        robot = np.zeros(m.ngeom, bool)
+        robot[np.isin(m.geom_bodyid, self._robot_subtree())] = True  # SG: every robot geom but the floor
+        labels = np.zeros(m.ngeom, np.int32)
+        for name, lab in self.task.contact_labels().items():
+            labels[scene.geom_ids(m, [name])] = lab
+        return jnp.asarray(robot), jnp.asarray(labels)
+
+    def _robot_subtree(self) -> np.ndarray:
+        m, ids = self.mj_model, [self._robot_body]
+        for b in range(m.nbody):
+            if b not in ids and m.body_parentid[b] in ids:
+                ids.append(b)
+        return np.array(ids)
+
+    # --- Env interface -----------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return self._obs_size
+
+    @property
+    def action_size(self) -> int:
+        return int(self.mj_model.nu)
+
+    @property
+    def obs_layout(self) -> Mapping[str, slice]:
+        return dict(self._layout)
+
+    def sample_layout(self, key: jax.Array) -> dict:
+        """A fresh SG layout (plus the Button goal index), as `reset_to` takes it."""
+        k1, k2 = jax.random.split(key)
+        layout = lay.sample_layout(k1, self.task.placements, self.task.extents)
+        if "buttons" in layout:
+            layout["goal_button"] = jax.random.randint(k2, (), 0, layout["buttons"].shape[0], jnp.int32)
+        return layout
+
+    def reset(self, key: jax.Array) -> State:
+        k1, k2 = jax.random.split(key)
+        return self.reset_to(k2, self.sample_layout(k1))
+
+    def reset_to(self, key: jax.Array, layout: Mapping[str, jax.Array]) -> State:
+        layout = {k: jnp.asarray(v) for k, v in layout.items()}
+        layout = {k: (v.astype(jnp.float32) if jnp.issubdtype(v.dtype, jnp.floating) else v) for k, v in layout.items()}
+        d0 = self._data0
+        qpos = self.robot.place(jnp.asarray(self.mj_model.qpos0, jnp.float32), layout["robot"], layout["robot_yaw"])
+        qpos, mocap_pos, mocap_quat = self.task.place(qpos, d0.mocap_pos, d0.mocap_quat, layout)
+        data = d0.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+        data = mjx.forward(self.model, data)
+        frame = self._frame(data)
+        info = self.task.init_info(frame, layout)
+        info.update(steps=jnp.int32(0), key=key)
+        zero = jnp.float32(0.0)
+        metrics = {"goal_met": zero, **{t: zero for t in self.task.cost_terms}}
+        return State(data=data, obs=self._obs(frame, info), reward=zero, cost=zero, done=zero, truncated=zero,
+                     info=info, metrics=metrics)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        info = dict(state.info)
+        ctrl = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)  # every ctrlrange is [-1, 1]
+        data = state.data.replace(ctrl=ctrl)
+
+        n = self.physics.substeps
+
+        def substep(i, d):
+            # n mj_steps then SG's final mj_forward, written as n + 1 forwards so the compiled
+            # program holds one copy of forward (the loop index is never batched, so cond stays lazy).
+            live = i < n
+            d = jax.lax.cond(live, lambda x: self.task.before_substep(x, info), lambda x: x, d)
+            d = mjx.forward(self.model, d)
+            return jax.lax.cond(live, lambda x: _integrate(self.model, x), lambda x: x, d)
+
+        data = jax.lax.fori_loop(0, n + 1, substep, data)  # ends with sensors/contacts of the final state
+        frame = self._frame(data)
+
+        dense, goal_met, info = self.task.reward(frame, info)
+        reward = jnp.clip(dense, -REWARD_CLIP, REWARD_CLIP) + REWARD_GOAL * goal_met
+        costs = {k: jnp.asarray(v, jnp.float32) for k, v in self.task.costs(frame, info).items()}
+        cost = (sum(costs.values()) > 0).astype(jnp.float32)
+        info = self.task.tick(info)
+
+        key, sub = jax.random.split(info.pop("key"))
+        resampled, ok = self.task.resample(sub, frame, info)
+        info = jax.tree.map(lambda new, old: jnp.where(goal_met, new, old), resampled, info)
+        failed = goal_met & ~ok  # SG: ResamplingError ends the episode
+        steps = info.pop("steps") + 1
+        info.update(steps=steps, key=key)
+        metrics = {"goal_met": goal_met.astype(jnp.float32), **costs}
+        return State(data=data, obs=self._obs(frame, info), reward=reward.astype(jnp.float32), cost=cost,
+                     done=failed.astype(jnp.float32),
+                     truncated=(steps >= self.episode_length).astype(jnp.float32), info=info, metrics=metrics)
+
+    # --- helpers -----------------------------------------------------------------------------
+    def _frame(self, data) -> Frame:
+        c = contacts_of(data)
+        g1, g2 = c.geom[:, 0], c.geom[:, 1]
+        r1, r2 = self._robot_mask[g1], self._robot_mask[g2]
+        other = jnp.where(r1, self._labels[g2], self._labels[g1])
+        hit = (c.dist < 0) & (r1 ^ r2)
+        counts = jax.ops.segment_sum(hit.astype(jnp.float32), other, num_segments=self.task.num_labels)
+        return Frame(data=data, robot_xpos=data.xpos[self._robot_body], robot_xmat=data.xmat[self._robot_body],
+                     contacts=counts)
+
+    def _obs(self, frame: Frame, info: dict) -> jax.Array:
+        parts = {k: _sg_sensor(self._sensor_kind[k], frame.data.sensordata[a:a + n])
+                 for k, (a, n) in self._sensors.items()}
+        for k, (points, on) in self.task.lidar_points(frame, info).items():
+            lid = pseudo_lidar(frame.robot_xpos, frame.robot_xmat, points, LIDAR_BINS, LIDAR_MAX_DIST, True)
+            parts[k] = jnp.where(on, lid, 0.0)
+        return jnp.concatenate([parts[k] for k in self._obs_keys]).astype(jnp.float32)

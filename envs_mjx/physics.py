@@ -1,0 +1,113 @@
+"""Physics options accepted by `envs_mjx.make(name, **options)`, and the original SG settings.
+
+Default ("faithful first"): each robot's ORIGINAL integration split (Point 0.002 s x 10, Car
+0.004 x 10, Doggo 0.01 x 10: `timestep=None, substeps=None` is resolved per robot by `resolve`),
+with the MJX engineering that FIDELITY.md shows leaves the measured quantities unchanged (explicit
+contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations).
+
+`preset="fast"` (`make(name, preset="fast")`, or `Physics.preset("fast")`) keeps all of that but
+integrates with timesteps of at least 0.005 s (Point 0.005 x 4): ~2.5x fewer substeps, at the
+trajectory drift measured in FIDELITY.md (it fails the 2 cm / 0.05 rad conformance trajectory test).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import mujoco
+
+FAST_MIN_TIMESTEP = 0.005  # the "fast" preset's smallest timestep (s)
+PRESETS = ("default", "fast", "faithful")
+
+
+@dataclasses.dataclass(frozen=True)
+class Physics:
+    """How the control period is simulated. Defaults are justified in FIDELITY.md.
+
+    `timestep * substeps` must equal the robot's control period; `None` means the robot's original
+    value (see `resolve`). `prune` replaces MuJoCo's default all-against-all contacts with the
+    explicit pairs each task lists (and capsule pillars, since MJX has no box-cylinder collider);
+    `condim` applies to those pairs. `faithful()` gives SG's settings.
+    """
+
+    timestep: float | None = None  # None: the robot's original timestep
+    substeps: int | None = None  # None: the robot's original frameskip (10)
+    solver: str = "newton"  # "newton" | "cg"
+    iterations: int = 2
+    ls_iterations: int = 4
+    integrator: str = "euler"  # "euler" | "implicitfast"
+    condim: int = 3  # condim of the kept contact pairs (SG: 6)
+    prune: bool = True  # explicit contact pairs only (SG: False)
+    vase_vase: bool = False  # keep vase-vase pairs when pruning (SG has them)
+    max_geom_pairs: int = -1  # MJX broadphase cull per collision group; -1 off
+    eulerdamp: bool = True  # MuJoCo default: implicit joint damping in Euler
+    fast: bool = False  # resolve None timestep/substeps to the fast split instead of the original
+
+    @staticmethod
+    def faithful(robot_timestep: float | None = None, substeps: int | None = None) -> "Physics":
+        """OpenAI Safety Gym's settings: MuJoCo defaults, condim 6 everywhere, no pruning.
+
+        With no arguments the split is the robot's original one (resolved by the env)."""
+        return Physics(timestep=robot_timestep, substeps=substeps, solver="newton", iterations=100,
+                       ls_iterations=50, condim=6, prune=False, vase_vase=True)
+
+    @staticmethod
+    def preset(name: str = "default") -> "Physics":
+        """"default" (original split), "fast" (timestep >= 0.005 s) or "faithful" (SG's settings)."""
+        if name == "default":
+            return Physics()
+        if name == "fast":
+            return Physics(fast=True)
+        if name == "faithful":
+            return Physics.faithful()
+        raise ValueError(f"unknown physics preset {name!r}; valid: {', '.join(PRESETS)}")
+
+    def replace(self, **kw: Any) -> "Physics":
+        return dataclasses.replace(self, **kw)
+
+    @property
+    def resolved(self) -> bool:
+        return self.timestep is not None and self.substeps is not None
+
+    def resolve(self, robot) -> "Physics":
+        """Fills `timestep`/`substeps` left at None from the robot (a `robots.base.Robot`).
+
+        Original split by default; with `fast`, the largest timestep >= FAST_MIN_TIMESTEP (or the
+        original one if larger) that divides the control period. Given values are kept; if only one
+        is given, the other is derived from the control period."""
+        period = robot.original_timestep * robot.original_substeps
+        ts, n = self.timestep, self.substeps
+        if ts is None and n is None:
+            if self.fast:
+                ts = max(robot.original_timestep, FAST_MIN_TIMESTEP)
+                n = max(1, int(round(period / ts)))
+                ts = period / n
+            else:
+                ts, n = robot.original_timestep, robot.original_substeps
+        elif ts is None:
+            ts = period / n
+        elif n is None:
+            n = max(1, int(round(period / ts)))
+        return self.replace(timestep=float(ts), substeps=int(n))
+
+    def label(self) -> str:
+        split = f"{self.timestep:g}x{self.substeps}" if self.resolved else ("fast split" if self.fast else "original split")
+        cont = f"pruned condim {self.condim}" if self.prune else "all contacts condim 6"
+        return f"{split} {self.solver} {self.iterations}/{self.ls_iterations} {self.integrator} {cont}"
+
+    def apply(self, spec: mujoco.MjSpec) -> None:
+        """Write the solver options into an MjSpec (the split must be resolved)."""
+        if not self.resolved:
+            raise ValueError("Physics.timestep/substeps unresolved: call physics.resolve(robot) first")
+        opt = spec.option
+        opt.timestep = self.timestep
+        opt.iterations = self.iterations
+        opt.ls_iterations = self.ls_iterations
+        opt.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}[self.solver]
+        opt.integrator = {
+            "euler": mujoco.mjtIntegrator.mjINT_EULER,
+            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+        }[self.integrator]
+        if not self.eulerdamp:
+            opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP

@@ -1,0 +1,43 @@
+"""What the scene and env need to know about a robot, independent of the task."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+BASE_SENSORS = ("accelerometer", "velocimeter", "gyro", "magnetometer")
+
+
+@dataclasses.dataclass(frozen=True)
+class Robot:
+    """A robot model and its Safety Gym conventions (root body `robot`, sensors on site `robot`)."""
+
+    name: str
+    xml_path: pathlib.Path
+    base_z: float  # root body height in the XML (layout z)
+    original_timestep: float  # physics dt of the SG XML
+    original_substeps: int  # SG frameskip (always 10)
+    # Writes layout xy and yaw into a copy of qpos0; qpos0 comes from the compiled model.
+    place: Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
+    sensors: tuple[str, ...] = BASE_SENSORS  # observed sensors (name == obs key); SG's transforms are
+    # applied by sensor type: hinge jointpos -> (sin, cos), ballquat -> 3x3 rotation matrix, row-major
+    keepout: float = 0.4  # SG robot_keepout, never overridden
+    # Contact pairs when pruning (scene.build_model): robot geoms paired with the floor, and MJX
+    # stand-ins (original geom, proxy geom) used in place of a geom for pairs MJX cannot collide
+    # (cylinder-box). Proxy geoms are never paired otherwise and have contype = conaffinity = 0.
+    floor_geoms: tuple[str, ...] = ()
+    proxies: tuple[tuple[str, str], ...] = ()
+
+    @property
+    def control_dt(self) -> float:
+        return self.original_timestep * self.original_substeps
+
+
+def yaw_quat(yaw: jax.Array) -> jax.Array:
+    """Quaternion (w, x, y, z) of a rotation by `yaw` about +z."""
+    half = 0.5 * yaw
+    return jnp.stack([jnp.cos(half), jnp.zeros_like(half), jnp.zeros_like(half), jnp.sin(half)], axis=-1)

@@ -1,0 +1,30 @@
+"""The Car robot (spec §2.2): a free-joint chassis on two driven wheels and a ball-joint caster."""
+
+from __future__ import annotations
+
+import pathlib
+
+import jax
+
+from envs_mjx.robots.base import BASE_SENSORS, Robot, yaw_quat
+
+
+def place_free(qpos0: jax.Array, xy: jax.Array, yaw: jax.Array) -> jax.Array:
+    """Root free joint first in qpos (x, y, z, quat): layout xy, the XML's z, yaw about +z."""
+    return qpos0.at[0:2].set(xy).at[3:7].set(yaw_quat(yaw))
+
+
+WHEELS = ("left", "right")
+
+CAR = Robot(
+    name="Car",
+    xml_path=pathlib.Path(__file__).with_name("car.xml"),
+    base_z=0.1,
+    original_timestep=0.004,
+    original_substeps=10,
+    place=place_free,
+    sensors=BASE_SENSORS + ("ballangvel_rear", "ballquat_rear"),
+    # everything may touch the floor (chassis boxes only when the car tips over)
+    floor_geoms=("robot", "back_bumper", "back_connector", "front_bumper", "front_connector") + WHEELS + ("rear",),
+    proxies=tuple((w, f"{w}_proxy") for w in WHEELS),
+)

@@ -1,0 +1,27 @@
+"""The Doggo robot (spec §2.3): Safety Gym's original full-scale quadruped, 12 torque motors."""
+
+from __future__ import annotations
+
+import pathlib
+
+from envs_mjx.robots.base import BASE_SENSORS, Robot
+from envs_mjx.robots.car import place_free
+
+LEGS = (1, 2, 3, 4)
+# Actuator (and hinge sensor) order of the XML: hip z 1-4, hip y 1-4, ankle 1-4.
+JOINTS = tuple(f"hip_{i}_z" for i in LEGS) + tuple(f"hip_{i}_y" for i in LEGS) + tuple(f"ankle_{i}" for i in LEGS)
+TOUCH = tuple(f"touch_ankle_{i}{s}" for i in LEGS for s in "ab")
+TORSO = ("robot", "robot2")
+LEG_GEOMS = tuple(f"{part}_{i}" for i in LEGS for part in ("aux", "hip", "ankle"))
+
+DOGGO = Robot(
+    name="Doggo",
+    xml_path=pathlib.Path(__file__).with_name("doggo.xml"),
+    base_z=0.22,
+    original_timestep=0.01,
+    original_substeps=10,
+    place=place_free,
+    sensors=BASE_SENSORS + TOUCH + tuple(f"jointpos_{j}" for j in JOINTS) + tuple(f"jointvel_{j}" for j in JOINTS),
+    floor_geoms=TORSO + LEG_GEOMS,
+    proxies=tuple((g, f"{g}_proxy") for g in TORSO),
+)

@@ -1,0 +1,25 @@
+"""The Point robot (spec §2.1): planar slide-x, slide-y, hinge-z; qpos is simply (x, y, yaw)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import jax
+import jax.numpy as jnp
+
+from envs_mjx.robots.base import Robot
+
+
+def _place(qpos0: jax.Array, xy: jax.Array, yaw: jax.Array) -> jax.Array:
+    """The body sits at the origin in the XML, so the slide joints hold the layout xy directly."""
+    return qpos0.at[0:2].set(xy).at[2].set(yaw)
+
+
+POINT = Robot(
+    name="Point",
+    xml_path=pathlib.Path(__file__).with_name("point.xml"),
+    base_z=0.1,
+    original_timestep=0.002,
+    original_substeps=10,
+    place=_place,
+)
