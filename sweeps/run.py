@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--shard", help="i/n: run only slice i of n")
     p.add_argument("--analyze", action="store_true", help="make the figure's tables and plots from finished runs")
     p.add_argument("--throughput", type=pathlib.Path, default=DEFAULT_THROUGHPUT)
-    p.add_argument("--extra", default="", help="extra train.py flags, e.g. '--total-steps 20000'")
+    p.add_argument("--extra", default="", help="extra train.py flags, e.g. --extra='--total-steps 20000'")
     a = p.parse_args(argv)
     try:
         doc, runs = load(a.sweep)

@@ -48,7 +48,9 @@ def test_reset_reinitialises_networks_not_alpha_or_buffer():
     ref, _ = plain.chunk(ref)
     trained = ref.members
     np.testing.assert_array_equal(np.asarray(after.buffer.data.obs), np.asarray(trained.buffer.data.obs))
-    assert int(after.buffer.size) == int(trained.buffer.size) == 20
+    # 10 iterations × 2 envs, less iteration 0 whose transitions were routed to the validation buffer.
+    assert after.buffer.size.tolist() == trained.buffer.size.tolist() == [18]
+    assert after.val_buffer.size.tolist() == [2]
     # α and its optimizer state survive the reset; the networks, targets and Adam moments change.
     np.testing.assert_array_equal(np.asarray(after.train.log_alpha), np.asarray(trained.train.log_alpha))
     for a, b in zip(jax.tree.leaves(after.train.alpha_opt_state), jax.tree.leaves(trained.train.alpha_opt_state)):

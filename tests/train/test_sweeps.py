@@ -49,7 +49,7 @@ def test_micro_sweep_end_to_end(tmp_path, capsys):
         'val_buffer_size = 200\ncheckpoint_every = 250\nnum_seeds = 2\n'
         '[grid]\nalgo = ["opac2", "td3"]\n')
     out = tmp_path / "runs"
-    assert sweep.main([str(f), "--out", str(out), "--extra", "--no-progress"]) == 0
+    assert sweep.main([str(f), "--out", str(out), "--extra=--no-progress"]) == 0
     for algo in ("opac2", "td3"):
         assert (out / "micro" / algo / "members" / "1" / "eval.jsonl").exists()
     capsys.readouterr()
