@@ -179,7 +179,7 @@ def mjx_rollout(env, lays, acts):
         return jax.lax.scan(f, s, a)[1]
 
     batch = {k: jnp.asarray(np.stack([lay[k] for lay in lays])) for k in lays[0]}
-    out = _np(jax.jit(jax.vmap(one))(batch, jnp.asarray(acts)))
+    out = jax.device_get(jax.jit(jax.vmap(one))(batch, jnp.asarray(acts)))
     out = {k: np.asarray(v) for k, v in out.items()}
     out["yaw"] = np.stack([yaw_of(m) for m in out.pop("xmat")])
     return out
@@ -225,11 +225,9 @@ def compare(robot: str, n: int, steps: int, seed: int, with_mjx: bool = True) ->
         timing[name] = round(time.time() - t, 1)
     t = time.time()
     sim = CSim(env, env.physics, True, alternative_robot(env.robot))
-    if True:
-        outs = [sim.rollout(lay, a) for lay, a in zip(lays, acts)]
-        runs[name] = {k: np.stack([o[k] for o in outs]) for k in outs[0]}
-        runs["c_alt"] = {k: np.stack([o[k] for o in outs]) for k in outs[0]}
-        timing["c_alt"] = round(time.time() - t, 1)
+    outs = [sim.rollout(lay, a) for lay, a in zip(lays, acts)]
+    runs["c_alt"] = {k: np.stack([o[k] for o in outs]) for k in outs[0]}
+    timing["c_alt"] = round(time.time() - t, 1)
     if with_mjx:
         t = time.time()
         runs["mjx"] = mjx_rollout(env, lays, acts)

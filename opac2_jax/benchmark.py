@@ -121,10 +121,12 @@ def main() -> None:
     p.add_argument("--members", default=None, help="comma list (default: 1,5)")
     p.add_argument("--iterations", type=int, default=None)
     p.add_argument("--skip-loop", action="store_true")
+    p.add_argument("--updates", type=int, default=None, help="updates per timed scan (default 1000 GPU, 50 CPU)")
+    p.add_argument("--update-members", default=None, help="comma list of vmapped members for the update timing")
     a = p.parse_args()
     jax.config.update("jax_default_matmul_precision", "highest")
-    members = [1, 5, 32] if a.gpu else [1, 5]
-    n_updates = 1000 if a.gpu else 50
+    members = [int(x) for x in a.update_members.split(",")] if a.update_members else ([1, 5, 32] if a.gpu else [1, 5])
+    n_updates = a.updates or (1000 if a.gpu else 50)
     out = {"device": str(jax.devices()[0]), "device_kind": jax.devices()[0].device_kind,
            "jax": jax.__version__, "updates": [], "loop": []}
     for name in a.algos.split(","):

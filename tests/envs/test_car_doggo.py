@@ -139,10 +139,10 @@ def test_no_cylinder_box_pairs_and_proxies(name):
     types = [(m.geom_type[a], m.geom_type[b]) for a, b in zip(m.pair_geom1, m.pair_geom2)]
     cyl, box = mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_BOX
     assert not any({a, b} == {cyl, box} for a, b in types)
-    names = [(m.geom(a).name, m.geom(b).name) for a, b in zip(m.pair_geom1, m.pair_geom2)]
+    names = [{m.geom(a).name, m.geom(b).name} for a, b in zip(m.pair_geom1, m.pair_geom2)]
     proxies = dict(env_of(name).robot.proxies)
     for orig, proxy in proxies.items():
-        assert (orig, scene.FLOOR) in names  # the real cylinder touches the floor
+        assert {orig, scene.FLOOR} in names  # the real cylinder touches the floor
         assert any(proxy in p for p in names) and not any(proxy in p and scene.FLOOR in p for p in names)
         assert m.geom_contype[m.geom(proxy).id] == m.geom_conaffinity[m.geom(proxy).id] == 0
 

@@ -15,28 +15,31 @@ from envs_mjx.env import AutoReset
 from ._helpers import BATCH, first, keys, programs, reset_batch
 
 N, T = BATCH, 500
+T_DET = 100  # steps of the determinism re-run
 
 
-def rollout(p, seed):
+def rollout(p, seed, steps=T):
+    """`steps` steps of BATCH envs from vmap(env.reset)(keys(seed)) with random actions; host arrays."""
     state = first_state = reset_batch(p, seed)
     acts = jax.random.uniform(jax.random.PRNGKey(1000 + seed), (T, N, p.env.action_size), minval=-1, maxval=1)
-    obs, rew, cost, met, ended = [], [], [], [], []
-    for t in range(T):
+    obs, rew, cost, met, ended, qpos = [], [], [], [], [], []
+    for t in range(steps):
         state = p.step(state, acts[t])
         obs.append(state.obs)
         rew.append(state.reward)
         cost.append(state.cost)
         met.append(state.metrics["goal_met"])
         ended.append(state.done + state.truncated)
+        qpos.append(state.data.qpos)
     stack = lambda xs: np.asarray(jnp.stack(xs))  # noqa: E731
-    return state, first_state, (stack(obs), stack(rew), stack(cost), stack(met), stack(ended))
+    return state, first_state, (stack(obs), stack(rew), stack(cost), stack(met), stack(ended), stack(qpos))
 
 
 @pytest.mark.parametrize("name", ["PointGoal2", "PointButton2", "PointPush2"])
 def test_vmapped_rollout_finite_and_deterministic(name):
     p = programs(name)
     env = p.env
-    final, first_state, (obs, rew, cost, met, ended) = rollout(p, 0)
+    final, first_state, (obs, rew, cost, met, ended, qpos) = rollout(p, 0)
     assert obs.shape == (T, N, env.observation_size) and obs.dtype == np.float32
     assert np.isfinite(obs).all() and np.isfinite(rew).all()
     assert bool(jnp.isfinite(final.data.qpos).all()) and bool(jnp.isfinite(final.data.qvel).all())
@@ -47,13 +50,14 @@ def test_vmapped_rollout_finite_and_deterministic(name):
     # robots actually move
     assert float(jnp.abs(final.data.qpos[:, :2] - first_state.data.qpos[:, :2]).max()) > 0.05
     assert not np.array_equal(obs[:, 0], obs[:, 1])  # per-env keys differ
-    # determinism: the same key gives bit-identical rollouts
-    final2, _, (obs2, rew2, cost2, met2, _) = rollout(p, 0)
-    np.testing.assert_array_equal(obs, obs2)
-    np.testing.assert_array_equal(rew, rew2)
-    np.testing.assert_array_equal(cost, cost2)
-    np.testing.assert_array_equal(met, met2)
-    np.testing.assert_array_equal(np.asarray(final.data.qpos), np.asarray(final2.data.qpos))
+    # determinism: the same key gives bit-identical rollouts (the first T_DET steps of a second run
+    # of the same program: reset, layouts, actions, physics; bounded to keep the suite's runtime)
+    _, _, (obs2, rew2, cost2, met2, _, qpos2) = rollout(p, 0, T_DET)
+    np.testing.assert_array_equal(obs[:T_DET], obs2)
+    np.testing.assert_array_equal(rew[:T_DET], rew2)
+    np.testing.assert_array_equal(cost[:T_DET], cost2)
+    np.testing.assert_array_equal(met[:T_DET], met2)
+    np.testing.assert_array_equal(qpos[:T_DET], qpos2)
 
 
 def test_truncation_and_auto_reset():
@@ -61,8 +65,14 @@ def test_truncation_and_auto_reset():
     p = programs("PointGoal2")
     env = p.env
     auto = AutoReset(env)
-    reset, step = jax.jit(jax.vmap(auto.reset)), jax.jit(jax.vmap(auto.step))
-    s = reset(keys(5))
+    step = jax.jit(jax.vmap(auto.step))  # the one program compiled here (step + reset + select)
+    # AutoReset.reset = env.reset + final_obs + reset_key. Built from the shared reset program (a
+    # jitted auto.reset would be another ~50 s compile of forward); its structure is checked by tracing.
+    s = reset_batch(p, 5)
+    s = s.replace(info={**s.info, "final_obs": s.obs, "reset_key": jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys(5))})
+    traced = jax.eval_shape(jax.vmap(auto.reset), keys(5))
+    assert jax.tree.structure(traced) == jax.tree.structure(s)
+    assert all(jax.tree.leaves(jax.tree.map(lambda a, b: (a.shape, a.dtype) == (b.shape, b.dtype), traced, s)))
     steps = jnp.full((N,), 10, jnp.int32).at[0].set(env.episode_length - 1)
     s = s.replace(info={**s.info, "steps": steps})
     s2 = step(s, jnp.zeros((N, env.action_size)))
