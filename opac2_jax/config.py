@@ -57,8 +57,9 @@ class TrainConfig:
     """Base seed; member k of a hyperparameter combination uses seed + k."""
     total_steps: int = 5_000_000
     """Env steps per member (paper: 5M)."""
-    num_envs: int = 32
-    """Parallel envs per member. See opac2_jax/BENCHMARKS.md for the speed/staleness trade-off."""
+    num_envs: int = 64
+    """Parallel envs per member; each iteration then runs num_envs × utd updates. See
+    opac2_jax/BENCHMARKS.md for the speed/staleness trade-off behind this default."""
     utd: int = 1
     """Gradient updates per env step (the paper's ratio is 1)."""
     batch_size: int = 256
