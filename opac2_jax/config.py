@@ -126,6 +126,8 @@ class TrainConfig:
     """OPAC² ablation: default, no_v, no_pg, no_target_v, original_sac."""
     entropy: str = "bonus"
     """OPAC² entropy strategy: bonus (default), max_entropy or none."""
+    matmul_precision: str = "highest"
+    """XLA matmul precision: highest (default, reproducible fp32), high or default (TF32 on Ampere+ GPUs)."""
     physics: str = ""
     """Env physics overrides, 'key=value,key=value' (see envs_mjx.make)."""
 
@@ -189,6 +191,8 @@ def validate(cfg: TrainConfig) -> None:
         for name in ("policy_noise", "noise_clip", "expl_noise"):
             if getattr(cfg, name) is not None:
                 raise ConfigError(f"--{name.replace('_', '-')} is a TD3 option; it contradicts --algo {cfg.algo}")
+    if cfg.matmul_precision not in ("highest", "high", "default"):
+        raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     cfg.hparam_overrides()

@@ -197,6 +197,9 @@ def run(cfg: TrainConfig) -> pathlib.Path:
 
     import jax
 
+    # TF32 matmuls (XLA's "default" on Ampere and newer GPUs) change results run to run in the last
+    # bits and compound over millions of updates; the default here is full fp32.
+    jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
     from opac2_jax.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.evaluation import Evaluator
     from opac2_jax.loop import DIVERGENCE_REASONS, LoopSpec, Trainer
