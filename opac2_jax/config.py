@@ -126,6 +126,8 @@ class TrainConfig:
     """OPAC² ablation: default, no_v, no_pg, no_target_v, original_sac."""
     entropy: str = "bonus"
     """OPAC² entropy strategy: bonus (default), max_entropy or none."""
+    devices: str = "1"
+    """Devices to spread the members over: a count or 'all' (the member count must divide evenly)."""
     matmul_precision: str = "highest"
     """XLA matmul precision: highest (default, reproducible fp32), high or default (TF32 on Ampere+ GPUs)."""
     physics: str = ""

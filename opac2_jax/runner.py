@@ -18,7 +18,7 @@ from opac2_jax import config as cfg_lib
 from opac2_jax.config import ConfigError, TrainConfig
 
 # Settings that may differ between a run and its resume.
-RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged"}
+RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices"}
 
 
 # ---------------------------------------------------------------------------------- config & members
@@ -118,7 +118,7 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
         if given != getattr(default, f) and given != kept:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
-                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
+                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged, devices=cli.devices,
                                total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
 
 
@@ -226,7 +226,10 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     # Members of different hyperparameters but the same seed share initial keys on purpose: the
     # comparison between values is then paired, as separate runs with the same --seed would be.
     t0 = time.time()
-    state = trainer.init(keys, stacked)
+    from opac2_jax.sharding import make_mesh, shard_state
+
+    mesh = make_mesh(cfg.devices, len(members))
+    state = shard_state(trainer.init(keys, stacked), mesh)
     jax.block_until_ready(state)
     checkpointer = Checkpointer(run_dir, cfg.keep_checkpoints, cfg.buffer_checkpoint) if cfg.checkpoint_every else None
     writer_members = len(members)
@@ -236,6 +239,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
             state, meta = checkpointer.restore(state) if checkpointer else (None, None)
         except CheckpointError as exc:
             raise ConfigError(str(exc))
+        state = shard_state(state, mesh)
         resumed_from = int(state.step)
         if not meta.get("buffers", True):
             print("[opac2-jax] warning: this checkpoint holds no replay buffers; the resumed run is not exact.",
@@ -252,6 +256,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
                         for k, v in dataclasses.asdict(algo_config).items()},
         "members": [{k: v for k, v in m.items() if k != "overrides"} for m in members],
         "train_config": config_to_json(dataclasses.replace(cfg, resume=None)),
+        "devices": 1 if mesh is None else int(mesh.size),
         "versions": _versions(), "device": str(jax.devices()[0]), "matmul_precision": jax.config.jax_default_matmul_precision,
     }
     if resumed_from is None:

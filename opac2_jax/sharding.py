@@ -1,0 +1,55 @@
+"""Spread the member axis (seeds × hyperparameter combinations) over devices with jax.sharding.
+
+Every leaf of `LoopState.members` has the member axis first, so one 1-D mesh and one
+`NamedSharding(mesh, P("members"))` place each member's train state, buffers and env states on
+its own device; the shared counters are replicated. The chunk stays the same jitted function: XLA
+partitions the vmapped member computation along the mesh, and the only traffic inside an
+iteration is one all-reduced bit (did any episode end, for the batch-level auto-reset).
+Member counts that do not divide the device count are refused (no silent padding).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from opac2_jax.config import ConfigError
+
+
+def make_mesh(devices: str, num_members: int) -> Mesh | None:
+    """A 1-D mesh over `devices` ("all" or a count), or None for the plain single-device path."""
+    available = jax.devices()
+    if devices == "1":
+        return None
+    n = len(available) if devices == "all" else _count(devices)
+    if n > len(available):
+        raise ConfigError(f"--devices {devices}: only {len(available)} device(s) visible")
+    if n == 1:
+        return None
+    if num_members % n:
+        raise ConfigError(f"{num_members} members do not divide over {n} devices; "
+                          f"use a member count that is a multiple of {n}, or --devices with a divisor of {num_members}")
+    return Mesh(available[:n], ("members",))
+
+
+def _count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise ConfigError(f"--devices must be 'all' or a positive integer, got {text!r}")
+    if n <= 0:
+        raise ConfigError(f"--devices must be positive, got {n}")
+    return n
+
+
+def shard_state(state: Any, mesh: Mesh | None) -> Any:
+    """Place the member axis of every member leaf on the mesh; replicate the shared counters."""
+    if mesh is None:
+        return state
+    split = NamedSharding(mesh, P("members"))
+    whole = NamedSharding(mesh, P())
+    members = jax.tree.map(lambda x: jax.device_put(x, split), state.members)
+    return state.replace(members=members, step=jax.device_put(state.step, whole),
+                         iteration=jax.device_put(state.iteration, whole))

@@ -1,0 +1,40 @@
+"""Run under XLA_FLAGS=--xla_force_host_platform_device_count=4 by test_sharding.py (a fresh process)."""
+
+import json
+import sys
+
+import jax
+
+from opac2_jax.sharding import make_mesh, shard_state
+from tests.train._util import TOY, run_train
+
+out = sys.argv[1]
+assert len(jax.devices()) == 4, jax.devices()
+args = ["--algo", "sac", *TOY, "--num-seeds", "4", "--update-after", "400", "--checkpoint-every", "250"]
+assert run_train(*args, "--total-steps", "500", "--devices", "1", "--out", f"{out}/one") == 0
+assert run_train(*args, "--total-steps", "500", "--devices", "4", "--out", f"{out}/four") == 0
+assert run_train(*args, "--total-steps", "250", "--devices", "4", "--out", f"{out}/part") == 0
+assert run_train("--resume", f"{out}/part", "--total-steps", "500", "--no-progress") == 0
+assert run_train(*args, "--total-steps", "250", "--devices", "3", "--out", f"{out}/bad") == 2
+
+# Where the arrays live: every member leaf split along the mesh, one member per device.
+from opac2_jax import runner
+from opac2_jax.loop import LoopSpec, Trainer
+
+cfg = runner.config_from_json(json.load(open(f"{out}/four/config.json"))["train_config"])
+algo, algo_config, members, hparams = runner.algo_setup(cfg)
+spec = LoopSpec(num_envs=5, utd=1, batch_size=64, buffer_size=5000, val_buffer_size=500, val_every=20,
+                initial_steps=0, update_after=0, chunk_iterations=2)
+trainer = Trainer(runner.make_env(cfg.env, {}), algo, algo_config, spec)
+mesh = make_mesh("4", 4)
+state = shard_state(trainer.init(jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
+                                 jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams)), mesh)
+state, _ = trainer.chunk(state)
+placed = []
+for leaf in jax.tree.leaves(state.members):
+    if leaf.ndim == 0 or leaf.size == 0:
+        continue
+    shards = leaf.addressable_shards
+    placed.append(sorted((s.device.id, s.index[0].start) for s in shards))
+    assert len(shards) == 4 and all(s.data.shape[0] == 1 for s in shards), leaf.shape
+print(json.dumps({"leaves": len(placed), "placement": placed[0]}))
