@@ -3,7 +3,9 @@
 Default ("faithful first"): each robot's ORIGINAL integration split (Point 0.002 s x 10, Car
 0.004 x 10, Doggo 0.01 x 10: `timestep=None, substeps=None` is resolved per robot by `resolve`),
 with the MJX engineering that FIDELITY.md shows leaves the measured quantities unchanged (explicit
-contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations).
+contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations). Solver settings
+left at None resolve per robot (`Robot.solver`): the Car and the Doggo use Newton 8/8 with condim 6
+(FIDELITY_robots.md: at 2/4 the Car is launched off the floor and resting vases move in MJX).
 
 `preset="fast"` (`make(name, preset="fast")`, or `Physics.preset("fast")`) keeps all of that but
 integrates with timesteps of at least 0.005 s (Point 0.005 x 4): ~2.5x fewer substeps, at the
@@ -17,6 +19,8 @@ from typing import Any
 
 import mujoco
 
+# Solver settings used where neither the options nor the robot (`Robot.solver`) give one.
+SOLVER_DEFAULTS = {"iterations": 2, "ls_iterations": 4, "condim": 3}
 FAST_MIN_TIMESTEP = 0.005  # the "fast" preset's smallest timestep (s)
 PRESETS = ("default", "fast", "faithful")
 
@@ -34,10 +38,11 @@ class Physics:
     timestep: float | None = None  # None: the robot's original timestep
     substeps: int | None = None  # None: the robot's original frameskip (10)
     solver: str = "newton"  # "newton" | "cg"
-    iterations: int = 2
-    ls_iterations: int = 4
+    # None: the robot's default (`Robot.solver`, else SOLVER_DEFAULTS: Newton 2/4, condim 3)
+    iterations: int | None = None
+    ls_iterations: int | None = None
     integrator: str = "euler"  # "euler" | "implicitfast"
-    condim: int = 3  # condim of the kept contact pairs (SG: 6)
+    condim: int | None = None  # condim of the kept contact pairs (SG: 6)
     prune: bool = True  # explicit contact pairs only (SG: False)
     vase_vase: bool = False  # keep vase-vase pairs when pruning (SG has them)
     max_geom_pairs: int = -1  # MJX broadphase cull per collision group; -1 off
@@ -73,7 +78,8 @@ class Physics:
     def resolve(self, robot) -> "Physics":
         """Fills `timestep`/`substeps` left at None from the robot (a `robots.base.Robot`).
 
-        Original split by default; with `fast`, the largest timestep >= FAST_MIN_TIMESTEP (or the
+        Also fills iterations / ls_iterations / condim left at None from `robot.solver` (per-robot
+        defaults, e.g. the Car's), else SOLVER_DEFAULTS. Original split by default; with `fast`, the largest timestep >= FAST_MIN_TIMESTEP (or the
         original one if larger) that divides the control period. Given values are kept; if only one
         is given, the other is derived from the control period."""
         period = robot.original_timestep * robot.original_substeps
@@ -89,7 +95,9 @@ class Physics:
             ts = period / n
         elif n is None:
             n = max(1, int(round(period / ts)))
-        return self.replace(timestep=float(ts), substeps=int(n))
+        solver = {**SOLVER_DEFAULTS, **dict(getattr(robot, "solver", ()))}
+        fill = {k: v for k, v in solver.items() if getattr(self, k) is None}
+        return self.replace(timestep=float(ts), substeps=int(n), **fill)
 
     def label(self) -> str:
         split = f"{self.timestep:g}x{self.substeps}" if self.resolved else ("fast split" if self.fast else "original split")
@@ -98,7 +106,7 @@ class Physics:
 
     def apply(self, spec: mujoco.MjSpec) -> None:
         """Write the solver options into an MjSpec (the split must be resolved)."""
-        if not self.resolved:
+        if not self.resolved or None in (self.iterations, self.ls_iterations, self.condim):
             raise ValueError("Physics.timestep/substeps unresolved: call physics.resolve(robot) first")
         opt = spec.option
         opt.timestep = self.timestep

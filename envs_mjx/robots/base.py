@@ -31,6 +31,9 @@ class Robot:
     # (cylinder-box). Proxy geoms are never paired otherwise and have contype = conaffinity = 0.
     floor_geoms: tuple[str, ...] = ()
     proxies: tuple[tuple[str, str], ...] = ()
+    # Per-robot solver defaults that `Physics.resolve` uses for fields left at None, as (field, value)
+    # pairs of iterations / ls_iterations / condim; () = physics.SOLVER_DEFAULTS (Newton 2/4, condim 3).
+    solver: tuple[tuple[str, int], ...] = ()
 
     @property
     def control_dt(self) -> float:

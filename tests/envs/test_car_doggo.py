@@ -3,6 +3,7 @@ short random-action stability run per env (one jitted, vmapped rollout per env; 
 `python -m envs_mjx.fidelity_robots --stability`)."""
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -13,6 +14,7 @@ import pytest
 import envs_mjx
 from envs_mjx import scene
 from envs_mjx.navigation import _sg_sensor
+from . import _helpers as H
 
 CAR_ENVS = ("CarGoal2", "CarButton2", "CarPush2")
 DOGGO_ENVS = ("DoggoGoal2", "DoggoButton2", "DoggoPush2")
@@ -156,36 +158,69 @@ def test_sensor_transforms():
     assert np.allclose(_sg_sensor("hinge_pos", jnp.array([0.3])), [np.sin(0.3), np.cos(0.3)])
 
 
-def _rollout(name, batch=8, steps=200):
-    env = env_of(name)
-
-    def one(key):
-        k1, k2 = jax.random.split(key)
-        s = env.reset(k1)
-
-        def f(s, k):
-            s = env.step(s, jax.random.uniform(k, (env.action_size,), minval=-1.0, maxval=1.0))
-            fin = jnp.all(jnp.isfinite(s.data.qpos)) & jnp.all(jnp.isfinite(s.data.qvel)) & jnp.all(jnp.isfinite(s.obs))
-            return s, (fin, s.data.xpos[env._robot_body, 2], s.obs)
-
-        return jax.lax.scan(f, s, jax.random.split(k2, steps))[1]
-
-    return jax.device_get(jax.jit(jax.vmap(one))(jax.random.split(jax.random.key(0), batch)))
+STABILITY_ENVS = ("CarGoal2", "DoggoGoal2") + ((CAR_ENVS[1:] + DOGGO_ENVS[1:]) if os.environ.get("CAR_DOGGO_ALL_ENVS") else ())
+STABILITY_STEPS = 100
 
 
-@pytest.mark.parametrize("name", CAR_ENVS + DOGGO_ENVS)
+def _rollout(name, steps=STABILITY_STEPS):
+    """BATCH envs, piecewise-constant uniform random actions (new action every 5 steps), through the
+    session's shared compiled programs (tests/envs/_helpers: the same jit as test_conformance)."""
+    p = H.programs(name)
+    s = H.reset_batch(p, seed=1)
+    acts = jax.random.uniform(jax.random.PRNGKey(7), (steps // 5, H.BATCH, p.env.action_size), minval=-1.0, maxval=1.0)
+    body = p.env._robot_body
+    rec = []
+    for t in range(steps):
+        s = p.step(s, acts[t // 5])
+        fin = jnp.all(jnp.isfinite(s.data.qpos), -1) & jnp.all(jnp.isfinite(s.data.qvel), -1) & jnp.all(jnp.isfinite(s.obs), -1)
+        rec.append((fin, s.data.xpos[:, body, 2], s.data.xmat[:, body].reshape(-1, 9)[:, 8], s.obs, s.cost))
+    return p.env, [np.stack(v, 1) for v in zip(*jax.device_get(rec))]
+
+
+def test_solver_default_is_per_robot():
+    """Car and Doggo defaults resolve to their own solver settings (robots/*.py `solver`); the Point
+    keeps the global default (Newton 2/4, condim 3); explicit options win."""
+    car = env_of("CarGoal2").mj_model
+    assert (car.opt.iterations, car.opt.ls_iterations) == (8, 8) and set(car.pair_dim.tolist()) == {6}
+    assert (envs_mjx.make("CarGoal2", iterations=3).mj_model.opt.iterations, envs_mjx.make("CarGoal2", condim=3).mj_model.pair_dim.max()) == (3, 3)
+    point = envs_mjx.make("PointGoal2").mj_model
+    assert (point.opt.iterations, point.opt.ls_iterations, set(point.pair_dim.tolist())) == (2, 4, {3})
+    doggo = env_of("DoggoGoal2").mj_model
+    assert (doggo.opt.iterations, doggo.opt.ls_iterations, set(doggo.pair_dim.tolist())) == (8, 8, {6})
+
+
+@pytest.mark.parametrize("name", STABILITY_ENVS)
 def test_random_actions_stay_finite(name):
-    fin, z, obs = _rollout(name)
+    """Short stability check (BATCH envs x 100 steps; Goal2 only by default, since the robot dynamics
+    are task-independent and every env costs one ~1 min compile on CPU; CAR_DOGGO_ALL_ENVS=1 adds the
+    Button2 / Push2 envs; the 64 x 10,000-step run is `python -m envs_mjx.fidelity_robots --stability`)."""
+    env, (fin, z, up, obs, cost) = _rollout(name)
     assert fin.all()
-    env = env_of(name)
     lay = env.obs_layout
     if name.startswith("Doggo"):
         assert z.min() > 0.03 and z.max() < 0.5  # torso origin stays above the floor, no explosion
         jp = obs[..., lay["jointpos_hip_1_z"]]
         assert np.allclose(jp[..., 0] ** 2 + jp[..., 1] ** 2, 1, atol=1e-5)
-        assert (obs[..., lay["touch_ankle_1b"].start:lay["touch_ankle_4b"].stop] >= 0).all()
+        assert (obs[..., lay["touch_ankle_1a"].start:lay["touch_ankle_4b"].stop] >= 0).all()
         assert obs[..., lay["touch_ankle_1b"]].max() > 0  # the feet touch the floor
     else:
-        assert 0.05 < z.min() and z.max() < 0.2  # the car stays on its wheels
+        # on its wheels: Newton 2/4 (the old default) threw it to z 0.3-0.95 m
+        assert 0.09 < z.min() and z.max() < 0.12 and up.min() > 0.95
         rot = obs[..., lay["ballquat_rear"]].reshape(-1, 3, 3)
         assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-4)
+    print(f"{name}: z {z.min():.3f}-{z.max():.3f}, up_z min {up.min():.3f}, cost rate {(cost > 0).mean():.3f}")
+
+
+@pytest.mark.parametrize("name", ["CarGoal2", "DoggoGoal2"])
+def test_resting_vases_cost_nothing(name):
+    """10 zero-action steps from sampled layouts: no vase-velocity cost. At Newton 2/4 / condim 3 MJX
+    fails this for both robots (Car: vase cost on 99.7 % of steps; Doggo: summed vase speed up to ~40
+    m/s, MuJoCo C 0.0): why both robots default to 8/8 / condim 6 (robots/*.py `solver`)."""
+    p = H.programs(name)
+    s = H.reset_batch(p, seed=1)
+    speeds = []
+    for _ in range(10):
+        s = p.step(s, jnp.zeros((H.BATCH, p.env.action_size), jnp.float32))
+        speeds.append(s.metrics["cost_vases_velocity"])
+    speeds = np.asarray(jax.device_get(jnp.stack(speeds)))
+    assert speeds.max() == 0.0, f"vase-velocity cost at rest, max per step {speeds.max(1).round(3).tolist()}"
