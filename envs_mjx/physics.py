@@ -5,7 +5,7 @@ Default ("faithful first"): each robot's ORIGINAL integration split (Point 0.002
 with the MJX engineering that FIDELITY.md shows leaves the measured quantities unchanged (explicit
 contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations). Solver settings
 left at None resolve per robot (`Robot.solver`): the Car and the Doggo use Newton 8/8 with condim 6
-(FIDELITY_robots.md: at 2/4 the Car is launched off the floor and resting vases move in MJX).
+(FIDELITY.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX).
 
 `preset="fast"` (`make(name, preset="fast")`, or `Physics.preset("fast")`) keeps all of that but
 integrates with timesteps of at least 0.005 s (Point 0.005 x 4): ~2.5x fewer substeps, at the

@@ -30,6 +30,6 @@ CAR = Robot(
     # Newton 2/4 launches the car off the floor (z up to 0.3-0.95 m) and, in MJX float32, moves
     # resting vases (spurious vase-velocity cost on 99.7 % of steps). 8/8 with condim-6 floor pairs
     # reproduces SG in MuJoCo C (0.00 cm at 100 steps) and keeps the MJX car on its wheels with no
-    # cost at rest; MJX still drifts 3-14 cm from Safety-Gymnasium in 100 steps (FIDELITY_robots.md).
+    # cost at rest; MJX still drifts 3-14 cm from Safety-Gymnasium in 100 steps (FIDELITY.md (Car and Doggo)).
     solver=(("iterations", 8), ("ls_iterations", 8), ("condim", 6)),
 )

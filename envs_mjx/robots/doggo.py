@@ -26,6 +26,6 @@ DOGGO = Robot(
     proxies=tuple((g, f"{g}_proxy") for g in TORSO),
     # At Newton 2/4 / condim 3 the resting vases bounce in MJX at this 0.01 s timestep (summed vase
     # speed up to ~40 m/s at zero action: a vase-velocity cost on ~99 % of steps); 8/8 / condim 6 has
-    # none and reproduces SG's settings in MuJoCo C (0.7 / 0.0 cm at 100 steps). FIDELITY_robots.md.
+    # none and reproduces SG's settings in MuJoCo C (0.7 / 0.0 cm at 100 steps). FIDELITY.md (Car and Doggo).
     solver=(("iterations", 8), ("ls_iterations", 8), ("condim", 6)),
 )

@@ -440,7 +440,7 @@ def _check_trajectories(env_name, xy_tol, yaw_tol, **options):
     assert not failures, "\n".join(failures + ["--- all:"] + report)
 
 
-# Measured 2026-12-13 (FIDELITY_robots.md, "Car solver default"): on the CarGoal2 free episodes MuJoCo C
+# Measured 2026-12-13 (FIDELITY.md (Car and Doggo), "Car solver default"): on the CarGoal2 free episodes MuJoCo C
 # 4.0.1 itself, at SG's own settings (Newton 100/50, condim 6, all contacts, original cylinders),
 # misses the Safety-Gymnasium 1.0.0 fixtures (MuJoCo 2.3.3) by xy 9.12 / 14.66 / 2.81 cm, yaw 0.130 /
 # 0.290 / 0.077 rad in 100 steps; the env's MJX default (Newton 8/8, condim 6) gives 9.20 / 14.22 /
@@ -449,7 +449,7 @@ CAR_TRAJECTORY_SKIP = (
     "Car 5 cm / 0.1 rad unattainable against the MuJoCo 2.3.3 fixtures: MuJoCo C 4.0.1 at SG settings misses "
     "them by 9.12/14.66/2.81 cm, 0.130/0.290/0.077 rad (CarGoal2 free eps, 100 steps); envs_mjx default "
     "(Newton 8/8, condim 6) 9.20/14.22/2.97 cm, 0.123/0.276/0.081 rad; CarButton2/CarPush2 not measured. "
-    "See envs_mjx/FIDELITY_robots.md; CONFORMANCE_CAR_TRAJECTORY=1 runs it")
+    "See envs_mjx/FIDELITY.md (Car and Doggo); CONFORMANCE_CAR_TRAJECTORY=1 runs it")
 
 
 @pytest.mark.parametrize("env_name", POINT_ENVS + CAR_ENVS)
