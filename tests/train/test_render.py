@@ -5,17 +5,15 @@ from __future__ import annotations
 import pytest
 
 from opac2_jax import render
-from tests.train._util import run_train
+from tests.train._util import SMOKE, run_train
 
 
 def test_render_gif(tmp_path):
     if render.gl_backend() is None:
         pytest.skip("no offscreen OpenGL backend (EGL or OSMesa) on this machine")
     run = tmp_path / "run"
-    assert run_train("--algo", "td3", "--env", "PointGoal2", "--num-envs", "2", "--total-steps", "500",
-                     "--chunk-steps", "500", "--initial-steps", "500", "--update-after", "400", "--batch-size", "64",
-                     "--buffer-size", "2000", "--val-buffer-size", "100", "--eval-every", "0",
-                     "--checkpoint-every", "500", "--no-progress", "--out", str(run)) == 0
+    # The smoke test's td3 configuration (same compiled chunk), stopped at 500 steps with a checkpoint.
+    assert run_train("--algo", "td3", *SMOKE, "--total-steps", "500", "--checkpoint-every", "500", "--out", str(run)) == 0
     out = tmp_path / "rollout.gif"
     assert render.main([str(run), "--out", str(out), "--every", "50", "--size", "96"]) == 0
     from PIL import Image

@@ -7,16 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from tests.train._util import records, run_train
+from tests.train._util import SMOKE, records, run_train
 
 
 @pytest.mark.parametrize("algo", ["opac2", "sac", "td3"])
 def test_pointgoal2_smoke(tmp_path, algo):
     out = tmp_path / algo
-    rc = run_train("--algo", algo, "--env", "PointGoal2", "--num-seeds", "2", "--total-steps", "2000",
-                   "--num-envs", "2", "--chunk-steps", "500", "--initial-steps", "500", "--update-after", "500",
-                   "--eval-every", "2000", "--eval-episodes", "1", "--batch-size", "64", "--buffer-size", "4000",
-                   "--val-buffer-size", "200", "--checkpoint-every", "0", "--no-progress", "--out", str(out))
+    rc = run_train("--algo", algo, *SMOKE, "--total-steps", "2000", "--checkpoint-every", "0", "--out", str(out))
     assert rc == 0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["algo"] == algo and cfg["env"] == "PointGoal2" and len(cfg["members"]) == 2
