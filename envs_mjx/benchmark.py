@@ -24,22 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs_mjx
-from envs_mjx.physics import Physics
-
-
-def _parse_kv(text: str) -> dict:
-    out = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        k, v = item.split("=", 1)
-        for cast in (int, float):
-            try:
-                out[k.strip()] = cast(v)
-                break
-            except ValueError:
-                continue
-        else:
-            out[k.strip()] = {"true": True, "false": False}.get(v.strip().lower(), v.strip())
-    return out
+from envs_mjx.physics import Physics, parse_options
 
 
 def bench_mjx(env, num_envs: int, steps: int, repeats: int) -> dict:
@@ -91,7 +76,7 @@ def main() -> None:
     p.add_argument("--c-steps", type=int, default=500, help="MuJoCo C baseline steps")
     p.add_argument("--out", default=None, help="write the JSON here")
     args = p.parse_args()
-    overrides = _parse_kv(args.physics)
+    overrides = parse_options(args.physics)
     dev = jax.devices()[0]
     results = {"command": "python -m envs_mjx.benchmark " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v not in (None, "")),

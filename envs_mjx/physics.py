@@ -119,3 +119,23 @@ class Physics:
         }[self.integrator]
         if not self.eulerdamp:
             opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+
+
+def parse_options(text: str) -> dict[str, Any]:
+    """'timestep=0.004,substeps=5,prune=false' -> {'timestep': 0.004, 'substeps': 5, 'prune': False}.
+
+    Shared by the benchmark and train.py's --physics; raises ValueError on an item without '='."""
+    out: dict[str, Any] = {}
+    for item in filter(None, (s.strip() for s in text.split(","))):
+        if "=" not in item:
+            raise ValueError(f"expected key=value, got {item!r}")
+        k, v = (x.strip() for x in item.split("=", 1))
+        for cast in (int, float):
+            try:
+                out[k] = cast(v)
+                break
+            except ValueError:
+                continue
+        else:
+            out[k] = {"true": True, "false": False}.get(v.lower(), v)
+    return out

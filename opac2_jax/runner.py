@@ -23,21 +23,13 @@ RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwri
 
 # ---------------------------------------------------------------------------------- config & members
 def parse_physics(text: str) -> dict[str, Any]:
-    """'timestep=0.004,substeps=5' -> {'timestep': 0.004, 'substeps': 5}."""
-    out: dict[str, Any] = {}
-    for item in filter(None, (s.strip() for s in text.split(","))):
-        if "=" not in item:
-            raise ConfigError(f"--physics: expected key=value, got {item!r}")
-        k, v = item.split("=", 1)
-        for cast in (int, float):
-            try:
-                out[k.strip()] = cast(v)
-                break
-            except ValueError:
-                continue
-        else:
-            out[k.strip()] = v.strip()
-    return out
+    """--physics 'timestep=0.004,substeps=5' as envs_mjx.make options."""
+    from envs_mjx.physics import parse_options
+
+    try:
+        return parse_options(text)
+    except ValueError as exc:
+        raise ConfigError(f"--physics: {exc}")
 
 
 def build_members(cfg: TrainConfig) -> list[dict[str, Any]]:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import pathlib
 
 import jax
-import jax.numpy as jnp
 
 from envs_mjx.robots.base import Robot
 

@@ -101,3 +101,21 @@ def standard_normal(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
 def replace_config(config: Any, **changes: Any) -> Any:
     """`dataclasses.replace` for the frozen Config classes."""
     return dataclasses.replace(config, **changes)
+
+
+def squashed_gaussian_act(mean: jax.Array, log_std: jax.Array, key: jax.Array, deterministic: Any) -> jax.Array:
+    """tanh(mean) when `deterministic` (a Python or traced bool), else a tanh-squashed Gaussian sample."""
+    if isinstance(deterministic, bool) and deterministic:
+        return jnp.tanh(mean)
+    sample = jnp.tanh(mean + jnp.exp(log_std) * standard_normal(key, mean.shape))
+    if isinstance(deterministic, bool):
+        return sample
+    return jnp.where(deterministic, jnp.tanh(mean), sample)
+
+
+def q_estimates(q: jax.Array) -> dict[str, jax.Array]:
+    """{"q": the min over the (num_q, B) ensemble, the value bootstrapped with}, plus "q1", "q2", … for twins."""
+    out = {"q": jnp.min(q, axis=0)}
+    if q.shape[0] > 1:
+        out.update({f"q{i + 1}": q[i] for i in range(q.shape[0])})
+    return out

@@ -34,6 +34,8 @@ from opac2_jax.algos.common import (
     nonfinite_flag,
     not_terminal,
     polyak,
+    q_estimates,
+    squashed_gaussian_act,
     standard_normal,
     target_entropy,
 )
@@ -203,21 +205,12 @@ def update(ts: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainStat
 def act(ts: TrainState, obs: jax.Array, key: jax.Array, deterministic: bool) -> jax.Array:
     """A sampled action for exploration, or tanh(mean) when `deterministic` (may be a traced bool)."""
     mean, log_std = policy_dist(ts, ts.params["pi"], obs)
-    if isinstance(deterministic, bool) and deterministic:
-        return jnp.tanh(mean)
-    sample = jnp.tanh(mean + jnp.exp(log_std) * standard_normal(key, mean.shape))
-    if isinstance(deterministic, bool):
-        return sample
-    return jnp.where(deterministic, jnp.tanh(mean), sample)
+    return squashed_gaussian_act(mean, log_std, key, deterministic)
 
 
 def q_estimate(ts: TrainState, obs: jax.Array, action: jax.Array) -> dict[str, jax.Array]:
     """{"q": min over members (the bootstrapped value)}, plus "q1", "q2", … when num_q > 1."""
-    q = q_values(ts, ts.params["q"], obs, action)
-    out = {"q": jnp.min(q, axis=0)}
-    if q.shape[0] > 1:
-        out.update({f"q{i + 1}": q[i] for i in range(q.shape[0])})
-    return out
+    return q_estimates(q_values(ts, ts.params["q"], obs, action))
 
 
 def td_error(ts: TrainState, batch: Transition, key: jax.Array) -> jax.Array:
