@@ -18,21 +18,28 @@ import sys
 import numpy as np
 
 
-def gl_backend() -> str | None:
-    """The first offscreen GL backend that can make a context here, or None."""
-    import mujoco
+_PROBE = ("import mujoco; m = mujoco.MjModel.from_xml_string(\"<mujoco><worldbody><geom type='sphere' "
+          "size='.1'/></worldbody></mujoco>\"); r = mujoco.Renderer(m, 8, 8); r.update_scene(mujoco.MjData(m)); "
+          "r.render()")
 
-    for backend in ([os.environ["MUJOCO_GL"]] if os.environ.get("MUJOCO_GL") else ["egl", "osmesa"]):
-        os.environ["MUJOCO_GL"] = backend
+
+def gl_backend() -> str | None:
+    """The first offscreen GL backend that can render here (EGL, then OSMesa), or None; sets MUJOCO_GL.
+
+    Each backend is tried in a child process: a missing GL stack can abort the process outright,
+    and MuJoCo reads MUJOCO_GL once, when its GL context module is first imported."""
+    import subprocess
+
+    candidates = [os.environ["MUJOCO_GL"]] if os.environ.get("MUJOCO_GL") else ["egl", "osmesa"]
+    for backend in candidates:
+        env = {**os.environ, "MUJOCO_GL": backend}
         try:
-            m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom type='sphere' size='.1'/></worldbody></mujoco>")
-            r = mujoco.Renderer(m, 8, 8)
-            r.update_scene(mujoco.MjData(m))
-            r.render()
-            r.close()
+            ok = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, timeout=120).returncode == 0
+        except subprocess.TimeoutExpired:
+            ok = False
+        if ok:
+            os.environ["MUJOCO_GL"] = backend
             return backend
-        except Exception:  # the GL libraries raise various types when a backend is missing
-            continue
     return None
 
 

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import pathlib
+import subprocess
+import sys
+
 import pytest
 
 from opac2_jax import render
@@ -9,13 +14,19 @@ from tests.train._util import SMOKE, run_train
 
 
 def test_render_gif(tmp_path):
-    if render.gl_backend() is None:
+    backend = render.gl_backend()
+    if backend is None:
         pytest.skip("no offscreen OpenGL backend (EGL or OSMesa) on this machine")
     run = tmp_path / "run"
     # The smoke test's td3 configuration (same compiled chunk), stopped at 500 steps with a checkpoint.
     assert run_train("--algo", "td3", *SMOKE, "--total-steps", "500", "--checkpoint-every", "500", "--out", str(run)) == 0
     out = tmp_path / "rollout.gif"
-    assert render.main([str(run), "--out", str(out), "--every", "50", "--size", "96"]) == 0
+    # In a child process: this one has imported MuJoCo already, and MuJoCo fixes its GL backend then.
+    res = subprocess.run([sys.executable, "-m", "opac2_jax.render", str(run), "--out", str(out), "--every", "50",
+                          "--size", "96"], env={**os.environ, "MUJOCO_GL": backend}, capture_output=True, text=True,
+                         cwd=pathlib.Path(__file__).resolve().parents[2], timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "wrote" in res.stdout
     from PIL import Image
 
     img = Image.open(out)
