@@ -34,6 +34,7 @@ from opac2_jax.algos.common import (
     nonfinite_flag,
     not_terminal,
     polyak,
+    reset_keeping_alpha,
     q_estimates,
     squashed_gaussian_act,
     standard_normal,
@@ -119,8 +120,7 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:
     """Re-initialise every network, target and optimizer state, keeping α (issue 6, Nikishin et al. 2022)."""
-    fresh = init(key, ts.obs_size, ts.action_size, ts.config, ts.hparams)
-    return fresh.replace(log_alpha=ts.log_alpha, alpha_opt_state=ts.alpha_opt_state, step=ts.step)
+    return reset_keeping_alpha(init, ts, key)
 
 
 def q_target(ts: TrainState, batch: Transition, eps_next: jax.Array) -> jax.Array:

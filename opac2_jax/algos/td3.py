@@ -32,6 +32,7 @@ from opac2_jax.algos.common import (
     nonfinite_flag,
     not_terminal,
     polyak,
+    reset_keeping_alpha,
     standard_normal,
 )
 from opac2_jax.buffer import Transition
@@ -115,8 +116,7 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:
     """Re-initialise every network, target and optimizer state (issue 6); the step counter is kept."""
-    fresh = init(key, ts.obs_size, ts.action_size, ts.config, ts.hparams)
-    return fresh.replace(step=ts.step)
+    return reset_keeping_alpha(init, ts, key)
 
 
 def q_target(ts: TrainState, batch: Transition, eps_next: jax.Array) -> jax.Array:
