@@ -4,6 +4,8 @@ Orbax writes each step into a temporary directory and renames it when complete, 
 writing never leaves a checkpoint that looks valid. The state is stored as its flat list of leaves
 (MJX data holds zero-size arrays, which orbax cannot write; they are rebuilt from the template),
 with a signature of every leaf's shape and dtype so that a checkpoint of another run is refused.
+Sharded states are written shard by shard (under jax.distributed each process writes its own
+members' shards) and restored into the template's sharding.
 Buffers are a separate item so they can be left out (`--no-buffer-checkpoint`), at the price of
 an inexact resume.
 """
@@ -48,7 +50,9 @@ def _from_items(template: Any, items: dict[str, Any]) -> Any:
 
 
 def _abstract(items: dict[str, Any]) -> dict[str, Any]:
-    return {k: jax.ShapeDtypeStruct(np.shape(v), v.dtype) for k, v in items.items()}
+    """Restore targets with the template's placement: each process reads only its own shards."""
+    return {k: jax.ShapeDtypeStruct(np.shape(v), v.dtype, sharding=getattr(v, "sharding", None))
+            for k, v in items.items()}
 
 
 class Checkpointer:

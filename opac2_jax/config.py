@@ -128,6 +128,9 @@ class TrainConfig:
     """OPAC² entropy strategy: bonus (default), max_entropy or none."""
     devices: str = "1"
     """Devices to spread the members over: a count or 'all' (the member count must divide evenly)."""
+    distributed: str = "auto"
+    """Multi-host: 'auto' joins jax.distributed when JAX_COORDINATOR_ADDRESS/JAX_NUM_PROCESSES/JAX_PROCESS_ID
+    are set or under a multi-task SLURM job; 'on' always (cluster auto-detection); 'off' never."""
     matmul_precision: str = "highest"
     """XLA matmul precision: highest (default, reproducible fp32), high or default (TF32 on Ampere+ GPUs)."""
     physics: str = ""
@@ -193,6 +196,8 @@ def validate(cfg: TrainConfig) -> None:
         for name in ("policy_noise", "noise_clip", "expl_noise"):
             if getattr(cfg, name) is not None:
                 raise ConfigError(f"--{name.replace('_', '-')} is a TD3 option; it contradicts --algo {cfg.algo}")
+    if cfg.distributed not in ("auto", "on", "off"):
+        raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
     if cfg.matmul_precision not in ("highest", "high", "default"):
         raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
     if cfg.resume is not None and cfg.overwrite:

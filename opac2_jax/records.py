@@ -95,23 +95,31 @@ def _atomic_write(path: pathlib.Path, text: str) -> None:
 
 
 class RunWriter:
-    """Per-member metric files under RUN_DIR/members/<k>/, plus optional TensorBoard."""
+    """Per-member metric files under RUN_DIR/members/<k>/, plus optional TensorBoard.
 
-    def __init__(self, run_dir: pathlib.Path, num_members: int, tensorboard: bool = False):
+    A process writes only the members it holds (`members`); `owner.json` says which process that
+    was, so several hosts of one jax.distributed run never write the same file.
+    """
+
+    def __init__(self, run_dir: pathlib.Path, members: int | Iterable[int], tensorboard: bool = False,
+                 process: int = 0):
         self.run_dir = run_dir
+        self.members = list(range(members)) if isinstance(members, int) else list(members)
         self.train: list[RecordFile] = []
         self.eval: list[RecordFile] = []
-        for k in range(num_members):
+        for k in self.members:
             d = run_dir / "members" / str(k)
             d.mkdir(parents=True, exist_ok=True)
+            _atomic_write(d / "owner.json", json.dumps({"process": process}) + "\n")
             self.train.append(RecordFile(d, "metrics"))
             self.eval.append(RecordFile(d, "eval"))
         self._tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter  # optional dependency
-            self._tb = [SummaryWriter(str(run_dir / "tensorboard" / str(k))) for k in range(num_members)]
+            self._tb = [SummaryWriter(str(run_dir / "tensorboard" / str(k))) for k in self.members]
 
     def write(self, kind: str, step: int, per_member: Iterable[Mapping[str, Any]]) -> None:
+        """One record per member held here, in the order of `members`."""
         files = self.train if kind == "train" else self.eval
         for k, rec in enumerate(per_member):
             files[k].append({"step": step, **rec})

@@ -18,7 +18,8 @@ from opac2_jax import config as cfg_lib
 from opac2_jax.config import ConfigError, TrainConfig
 
 # Settings that may differ between a run and its resume.
-RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices"}
+RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
+             "distributed"}
 
 
 # ---------------------------------------------------------------------------------- config & members
@@ -111,6 +112,7 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
                                tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged, devices=cli.devices,
+                               distributed=cli.distributed,
                                total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
 
 
@@ -171,15 +173,6 @@ class _Stop:
               file=sys.stderr, flush=True)
 
 
-def _host(tree) -> dict[str, np.ndarray]:
-    import jax
-    return {k: np.asarray(v) for k, v in jax.device_get(tree).items()}
-
-
-def _per_member(metrics: dict[str, np.ndarray], num_members: int) -> list[dict[str, float]]:
-    return [{k: float(v[i]) for k, v in metrics.items()} for i in range(num_members)]
-
-
 def run(cfg: TrainConfig) -> pathlib.Path:
     """Train; returns the run directory. Raises ConfigError for bad input before writing anything."""
     if cfg.resume is not None:
@@ -188,6 +181,10 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     physics = parse_physics(cfg.physics)
 
     import jax
+
+    from opac2_jax import distributed as dist
+
+    dist.initialize(cfg.distributed)  # before anything touches a device
 
     # TF32 matmuls (XLA's "default" on Ampere and newer GPUs) change results run to run in the last
     # bits and compound over millions of updates; the default here is full fp32.
@@ -203,7 +200,9 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         run_dir = cfg.resume
         if not (run_dir / "checkpoints").exists():
             raise ConfigError(f"--resume {run_dir}: no checkpoints directory")
-    run_dir = prepare_run_dir(cfg)
+    # Process 0 checks and prepares the directory; the others wait for it (a shared filesystem).
+    run_dir = prepare_run_dir(cfg) if dist.is_primary() else (cfg.out or cfg.resume)
+    dist.barrier("run directory ready")
 
     iters = max(1, cfg.chunk_steps // cfg.num_envs)
     val_every = int(round(1.0 / cfg.val_fraction)) if cfg.val_fraction > 0 else 0
@@ -218,13 +217,13 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     # Members of different hyperparameters but the same seed share initial keys on purpose: the
     # comparison between values is then paired, as separate runs with the same --seed would be.
     t0 = time.time()
-    from opac2_jax.sharding import make_mesh, shard_state
+    from opac2_jax.sharding import init_state, make_mesh, shard_state
 
     mesh = make_mesh(cfg.devices, len(members))
-    state = shard_state(trainer.init(keys, stacked), mesh)
+    state = init_state(trainer, keys, stacked, mesh)
     jax.block_until_ready(state)
+    owned = dist.owned_members(mesh, len(members))  # the members whose metrics this process writes
     checkpointer = Checkpointer(run_dir, cfg.keep_checkpoints, cfg.buffer_checkpoint) if cfg.checkpoint_every else None
-    writer_members = len(members)
     resumed_from = None
     if cfg.resume is not None:
         try:
@@ -248,14 +247,16 @@ def run(cfg: TrainConfig) -> pathlib.Path:
                         for k, v in dataclasses.asdict(algo_config).items()},
         "members": [{k: v for k, v in m.items() if k != "overrides"} for m in members],
         "train_config": config_to_json(dataclasses.replace(cfg, resume=None)),
-        "devices": 1 if mesh is None else int(mesh.size),
+        "devices": 1 if mesh is None else int(mesh.size), "processes": dist.process_count(),
         "versions": _versions(), "device": str(jax.devices()[0]), "matmul_precision": jax.config.jax_default_matmul_precision,
     }
-    if resumed_from is None:
+    primary = dist.is_primary()
+    if resumed_from is None and primary:
         _atomic_json(run_dir / "config.json", config_record)
-    print_config(config_record)
+    if primary:
+        print_config(config_record)
 
-    writer = RunWriter(run_dir, writer_members, tensorboard=cfg.tensorboard)
+    writer = RunWriter(run_dir, owned, tensorboard=cfg.tensorboard, process=dist.process_index())
     if resumed_from is not None:
         writer.trim(resumed_from)
 
@@ -273,42 +274,45 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
     eval_s = 0.0
-    progress = _Progress(cfg.total_steps, step, enabled=cfg.progress)
+    progress = _Progress(cfg.total_steps, step, enabled=cfg.progress and primary, quiet=not primary)
     final_eval: list[dict] | None = None
-    reported = {int(k) for k in np.flatnonzero(np.asarray(state.members.diverged) > 0)}
+    reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
+    stop = False
     try:
-        while step < cfg.total_steps and not stopper.requested:
+        while step < cfg.total_steps and not stop:
             t = time.time()
             state, metrics = chunk(state)
-            metrics = _host(metrics)
+            metrics = dist.gather(metrics)
             dt = time.time() - t
             train_s += dt
             step = int(state.step)
             metrics["perf/env_steps_per_s"] = np.full(len(members), steps_per_chunk / dt)
             metrics["perf/updates_per_s"] = metrics["updates"] / dt
             metrics["time"] = np.full(len(members), time.time() - t0)
-            metrics["diverged"] = (np.asarray(state.members.diverged) > 0).astype(float)
-            writer.write("train", step, _per_member(metrics, len(members)))
+            diverged, diverged_step = dist.gather((state.members.diverged, state.members.diverged_step))
+            metrics["diverged"] = (diverged > 0).astype(float)
+            writer.write("train", step, dist.rows(metrics, owned))
             progress.update(step, metrics)
             if cfg.eval_every and step >= next_eval:
                 te = time.time()
-                ev = _host(evaluator.evaluate(state.members.train, state.members.val_buffer,
-                                              jax.random.split(jax.random.fold_in(eval_key, step), len(members))))
+                eval_keys = np.asarray(jax.random.split(jax.random.fold_in(eval_key, step), len(members)))
+                ev = dist.gather(evaluator.evaluate(state.members.train, state.members.val_buffer, eval_keys))
                 ev["time"] = np.full(len(members), time.time() - t0)
                 eval_s += time.time() - te
-                final_eval = _per_member(ev, len(members))
-                writer.write("eval", step, final_eval)
+                final_eval = dist.rows(ev, range(len(members)))
+                writer.write("eval", step, dist.rows(ev, owned))
                 progress.log_eval(step, ev)
                 next_eval = _next_multiple(step, cfg.eval_every)
-            diverged = np.asarray(state.members.diverged)
             newly = [k for k in np.flatnonzero(diverged > 0) if k not in reported]
             for k in newly:
                 reported.add(k)
-                print(f"[opac2-jax] member {k} ({members[k]['label']}) diverged near step "
-                      f"{int(np.asarray(state.members.diverged_step)[k])}: {DIVERGENCE_REASONS[int(diverged[k])]}; "
-                      "its last finite state is kept", file=sys.stderr, flush=True)
+                if primary:
+                    print(f"[opac2-jax] member {k} ({members[k]['label']}) diverged near step "
+                          f"{int(diverged_step[k])}: {DIVERGENCE_REASONS[int(diverged[k])]}; "
+                          "its last finite state is kept", file=sys.stderr, flush=True)
             stop_diverged = bool(newly) and not cfg.drop_diverged
-            if checkpointer and (step >= next_ckpt or stopper.requested or step >= cfg.total_steps or newly):
+            stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
+            if checkpointer and (step >= next_ckpt or stop or step >= cfg.total_steps or newly):
                 checkpointer.save(state, {"step": step})
                 next_ckpt = _next_multiple(step, cfg.checkpoint_every)
             if stop_diverged:
@@ -319,16 +323,16 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         stopper.close()
         progress.close()
         writer.close()
-        _atomic_json(run_dir / "timing.json", {
+        _atomic_json(run_dir / ("timing.json" if primary else f"timing.process{dist.process_index()}.json"), {
             "compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
             "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
             "device": str(jax.devices()[0]),
         })
         if checkpointer:
             checkpointer.close()
-    if stopper.requested:
+    if primary and stop:
         print(f"[opac2-jax] stopped at step {step}. Resume with: python train.py --resume {run_dir}", flush=True)
-    else:
+    elif primary:
         print_summary(members, final_eval, run_dir, compile_s, train_s, step)
     return run_dir
 
@@ -375,8 +379,9 @@ def print_config(record: dict[str, Any]) -> None:
 class _Progress:
     """A rich progress bar with env-steps/s, updates/s and ETA, plus one line per chunk."""
 
-    def __init__(self, total: int, start: int, enabled: bool):
+    def __init__(self, total: int, start: int, enabled: bool, quiet: bool = False):
         self.enabled = enabled
+        self.quiet = quiet  # processes other than 0 print nothing per chunk
         self.total = total
         self._bar = None
         if enabled:
@@ -389,6 +394,8 @@ class _Progress:
             self._bar.start()
 
     def _print(self, text: str) -> None:
+        if self.quiet:
+            return
         if self._bar is not None:
             self._bar.console.print(text)
         else:

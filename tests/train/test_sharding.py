@@ -1,31 +1,82 @@
-"""The member axis sharded over 4 fake CPU devices equals the 1-device run, and resumes."""
+"""The member axis sharded over fake CPU devices equals the 1-device run and resumes, in one process
+(4 devices) and over two jax.distributed processes (2 devices each)."""
 
 from __future__ import annotations
 
 import json
 import os
 import pathlib
+import socket
 import subprocess
 import sys
 
-from tests.train._util import assert_records_close, comparable, records
+import pytest
+
+from tests.train._util import TOY, assert_records_close, comparable, records
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
+CACHE = os.environ.get("OPAC2_JAX_CACHE", str(ROOT / ".jax_cache"))
 
 
-def test_four_fake_devices(tmp_path):
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu",
-           "PYTHONPATH": str(ROOT)}
-    res = subprocess.run([sys.executable, str(ROOT / "tests" / "train" / "_sharded_run.py"), str(tmp_path)],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
+def _env(devices: int, **extra: str) -> dict[str, str]:
+    return {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu",
+            "PYTHONPATH": str(ROOT), "JAX_COMPILATION_CACHE_DIR": CACHE,
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "1", "JAX_DEFAULT_MATMUL_PRECISION": "highest", **extra}
+
+
+@pytest.fixture(scope="module")
+def sharded(tmp_path_factory):
+    """One-device, 4-device, and interrupted-then-resumed 4-device runs of the same 4 members."""
+    out = tmp_path_factory.mktemp("sharded")
+    res = subprocess.run([sys.executable, str(ROOT / "tests" / "train" / "_sharded_run.py"), str(out)],
+                         cwd=ROOT, env=_env(4), capture_output=True, text=True, timeout=1200)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    info = json.loads(res.stdout.strip().splitlines()[-1])
+    return out, json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def test_four_fake_devices(sharded):
+    out, info = sharded
     assert sorted(start for _, start in info["placement"]) == [0, 1, 2, 3]  # one member per shard
     assert len({d for d, _ in info["placement"]}) == 4  # on four different devices
     for k in range(4):
         for kind in ("metrics", "eval"):
             # Sharded vs one device: equal to float tolerance (per-device batching changes last bits).
-            assert_records_close(records(tmp_path / "four", k, kind), records(tmp_path / "one", k, kind))
+            assert_records_close(records(out / "four", k, kind), records(out / "one", k, kind))
             # Interrupted and resumed while sharded: identical.
-            assert comparable(records(tmp_path / "part", k, kind)) == comparable(records(tmp_path / "four", k, kind))
-    assert json.loads((tmp_path / "four" / "config.json").read_text())["devices"] == 4
+            assert comparable(records(out / "part", k, kind)) == comparable(records(out / "four", k, kind))
+    assert json.loads((out / "four" / "config.json").read_text())["devices"] == 4
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _two_processes(*args: str) -> None:
+    """train.py as two jax.distributed processes of 2 fake devices each, as two srun tasks would be."""
+    addr = f"127.0.0.1:{_free_port()}"
+    procs = [subprocess.Popen([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT, text=True,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              env=_env(2, JAX_COORDINATOR_ADDRESS=addr, JAX_NUM_PROCESSES="2", JAX_PROCESS_ID=str(i)))
+             for i in range(2)]
+    logs = [p.communicate(timeout=900)[0] for p in procs]
+    for p, log in zip(procs, logs):
+        assert p.returncode == 0, log[-3000:]
+
+
+def test_two_processes_resume(sharded):
+    """Each host writes only its own members; stopped and resumed over the same topology, the run
+    matches the 1-device run of the same seeds."""
+    out, _ = sharded
+    run = out / "hosts"
+    base = ["--algo", "sac", *TOY, "--num-seeds", "4", "--update-after", "400", "--checkpoint-every", "250",
+            "--devices", "all", "--out", str(run)]
+    _two_processes(*base, "--total-steps", "250")
+    _two_processes("--resume", str(run), "--total-steps", "500", "--no-progress")
+    owners = [json.loads((run / "members" / str(k) / "owner.json").read_text())["process"] for k in range(4)]
+    assert owners == [0, 0, 1, 1]
+    assert json.loads((run / "config.json").read_text())["processes"] == 2
+    for k in range(4):
+        for kind in ("metrics", "eval"):
+            assert_records_close(records(run, k, kind), records(out / "one", k, kind))
