@@ -4,7 +4,8 @@
     python -m envs_mjx.car_solver_sweep C                  # MuJoCo C (4.0.1) rows, no MJX, ~1 min
     JAX_ENABLE_X64=1 python -m envs_mjx.car_solver_sweep 8/8/6   # float64 MJX
 
-Per setting: over the CarGoal2 free episodes (100 recorded actions), max xy / yaw error and the steps
+Per setting: over the free episodes (100 recorded actions), max xy / yaw error against the Car's
+reference track (MuJoCo 4's replay of Safety-Gymnasium's own scene, tests.envs.test_conformance.reference_track), and the steps
 with a cost; 10 zero-action steps from 8 recorded layouts (steps with a cost); robot z range over 200
 random-action steps x 8 envs. The conformance tolerance is 5 cm / 0.1 rad (test_trajectory).
 """
@@ -29,8 +30,9 @@ def run(env_name, it, ls, cd):
     xy, yaw, costs = [], [], []
     for j, i in enumerate(free):
         ep = episodes[i]
-        xy.append(np.linalg.norm(out["xpos"][j][:, :2] - ep["robot_xpos"][1:tc.TRAJ_STEPS + 1, :2], axis=1))
-        yaw.append(tc.angle_diff(tc.yaw_of(out["xmat"][j]), tc.yaw_of(ep["robot_xmat"][1:tc.TRAJ_STEPS + 1])))
+        ref_xy, ref_yaw, _ = tc.reference_track(env_name, i, ep)
+        xy.append(np.linalg.norm(out["xpos"][j][:, :2] - ref_xy, axis=1))
+        yaw.append(tc.angle_diff(tc.yaw_of(out["xmat"][j]), ref_yaw))
         costs.append(int(((out["cost"][j] > 0) | (out["max_term"][j] > 0)).sum()))
     zr = out["xpos"][: len(free), :, 2]
     rest = [dict(ep, action=np.zeros_like(ep["action"])) for ep in episodes[:H.BATCH]]
@@ -70,8 +72,9 @@ def c_rows(env_name="CarGoal2"):
         for i in free:
             ep = eps[i]
             r = sim.rollout(tc.layout_of(ep), ep["action"][:tc.TRAJ_STEPS])
-            xs.append(np.linalg.norm(r["xy"] - ep["robot_xpos"][1:tc.TRAJ_STEPS + 1, :2], axis=1))
-            ys.append(tc.angle_diff(r["yaw"], tc.yaw_of(ep["robot_xmat"][1:tc.TRAJ_STEPS + 1])))
+            ref_xy, ref_yaw, _ = tc.reference_track(env_name, i, ep)
+            xs.append(np.linalg.norm(r["xy"] - ref_xy, axis=1))
+            ys.append(tc.angle_diff(r["yaw"], ref_yaw))
         print(f"{env_name} {label}: xy max {' '.join(f'{x.max() * 100:.2f}' for x in xs)} cm, "
               f"@50 {' '.join(f'{x[49] * 100:.2f}' for x in xs)}; yaw max {' '.join(f'{y.max():.3f}' for y in ys)}", flush=True)
 

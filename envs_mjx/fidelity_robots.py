@@ -148,8 +148,8 @@ class CSim:
             r1, r2 = self.is_robot[c.geom1], self.is_robot[c.geom2]
             if r1 != r2 and self.label[c.geom2 if r1 else c.geom1] == 1:
                 vase_contact = 1.0
-        q = self.task.vase_qvel
-        speed = np.linalg.norm(d.qvel[q[:, None] + np.arange(3)], axis=-1).max()
+        q = getattr(self.task, "vase_qvel", None)  # Goal has vases; Button and Push have none
+        speed = np.linalg.norm(d.qvel[q[:, None] + np.arange(3)], axis=-1).max() if q is not None and len(q) else 0.0
         return {"xy": d.xpos[self.body, :2].copy(), "yaw": yaw_of(d.xmat[self.body])[0],
                 "z": d.xpos[self.body, 2], "contact": vase_contact, "moving": float(speed >= VASE_SPEED)}
 

@@ -6,7 +6,9 @@
 It measures (1) µs per gradient update with 1, 5 and 32 members vmapped, against the same update
 run member by member without vmap (as the paper ran its seeds); (2) end-to-end env-steps/s of
 the training chunk on a Safety Gym env for several num_envs, with 1 and 5 members, against running
-the 5 members one after another. Compile time is reported apart from steady-state time.
+the 5 members one after another; (3) with `--sharding-overhead`, the same chunk through the sharded
+code path (a 1-device `Mesh`, NamedSharding on the member axis, as `--devices` builds it) against
+the plain path, in the same process. Compile time is reported apart from steady-state time.
 """
 
 from __future__ import annotations
@@ -73,39 +75,48 @@ def bench_updates(algo_name: str, members_list: list[int], n_updates: int, obs_s
 
 
 def bench_loop(env_name: str, algo_name: str, num_envs_list: list[int], members_list: list[int],
-               iterations: int, physics: dict | None = None):
+               iterations: int, physics: dict | None = None, sharded: bool = False):
     """Env-steps/s per member of the real training chunk (sim + buffer + utd-1 updates)."""
     import envs_mjx
+    from jax.sharding import Mesh
+
+    from opac2_jax.sharding import init_state
 
     env = envs_mjx.make(env_name, **(physics or {}))
     algo = algo_module(algo_name)
     rows = []
+    paths = [None, Mesh(jax.devices()[:1], ("members",))] if sharded else [None]
     for e in num_envs_list:
-        for m in members_list:
+        for m, mesh in ((m, mesh) for m in members_list for mesh in paths):
             spec = LoopSpec(num_envs=e, utd=1, batch_size=256, buffer_size=100_000, val_buffer_size=5_000,
                             val_every=20, initial_steps=0, update_after=0, chunk_iterations=iterations)
             trainer = Trainer(env, algo, algo.Config(), spec)
             keys = jax.random.split(jax.random.PRNGKey(0), m)
             hp = jax.tree.map(lambda x: jnp.broadcast_to(jnp.float32(x), (m,)),
                               algo.HParams().replace(beta=0.075) if hasattr(algo.HParams(), "replace") else algo.HParams())
-            state = trainer.init(keys, hp)
+            state = init_state(trainer, keys, hp, mesh)
             t = time.perf_counter()
             chunk = trainer.chunk.lower(state).compile()
             compile_s = time.perf_counter() - t
             state, _ = chunk(state)  # warm-up (and fill the buffer past the batch size)
             jax.block_until_ready(state)
-            t = time.perf_counter()
-            state, metrics = chunk(state)
-            jax.block_until_ready(metrics)
-            dt = time.perf_counter() - t
+            dt = np.inf
+            for _ in range(2):  # best of two timed chunks
+                t = time.perf_counter()
+                state, metrics = chunk(state)
+                jax.block_until_ready(metrics)
+                dt = min(dt, time.perf_counter() - t)
             rows.append({"env": env_name, "algo": algo_name, "num_envs": e, "members": m,
+                         "path": "plain" if mesh is None else "sharded (1-device mesh)",
                          "ms_per_iteration": dt / iterations * 1e3,
                          "env_steps_per_s_per_member": e * iterations / dt,
                          "env_steps_per_s_total": m * e * iterations / dt, "compile_s": compile_s})
             print(json.dumps(rows[-1]), flush=True)
-    by = {(r["num_envs"], r["members"]): r for r in rows}
+    by = {(r["num_envs"], r["members"], r["path"]): r for r in rows}
     for r in rows:
-        one = by.get((r["num_envs"], 1))
+        plain = by[(r["num_envs"], r["members"], "plain")]
+        r["overhead_vs_plain"] = plain["env_steps_per_s_total"] / r["env_steps_per_s_total"] - 1.0
+        one = by.get((r["num_envs"], 1, r["path"]))
         if one is not None:  # the members run one after another, as the paper ran its seeds
             r["speedup_vs_sequential"] = r["env_steps_per_s_total"] / one["env_steps_per_s_total"]
     return rows
@@ -121,6 +132,8 @@ def main() -> None:
     p.add_argument("--members", default=None, help="comma list (default: 1,5)")
     p.add_argument("--iterations", type=int, default=None)
     p.add_argument("--skip-loop", action="store_true")
+    p.add_argument("--sharding-overhead", action="store_true",
+                   help="also time each loop configuration through the sharded code path (1-device mesh)")
     p.add_argument("--updates", type=int, default=None, help="updates per timed scan (default 1000 GPU, 50 CPU)")
     p.add_argument("--update-members", default=None, help="comma list of vmapped members for the update timing")
     a = p.parse_args()
@@ -136,7 +149,7 @@ def main() -> None:
         mem = [int(x) for x in (a.members or "1,5").split(",")]
         iters = a.iterations or (200 if a.gpu else 10)
         for name in a.algos.split(","):
-            out["loop"] += bench_loop(a.env, name, envs, mem, iters)
+            out["loop"] += bench_loop(a.env, name, envs, mem, iters, sharded=a.sharding_overhead)
     with open(a.out, "w") as f:
         json.dump(out, f, indent=2)
     print(f"device: {out['device_kind']}")
@@ -145,9 +158,10 @@ def main() -> None:
         print(f"{r['algo']:6s} {r['members']:7d} {r['us_per_update']:10.1f} {r['sequential_us']:9.1f} "
               f"{r['speedup_vs_sequential']:8.2f}")
     for r in out["loop"]:
-        print(f"loop {r['env']} {r['algo']} envs={r['num_envs']:4d} members={r['members']:3d} "
+        print(f"loop {r['env']} {r['algo']} {r['path'][:7]:7s} envs={r['num_envs']:4d} members={r['members']:3d} "
               f"{r['ms_per_iteration']:8.2f} ms/iter {r['env_steps_per_s_per_member']:9.0f} steps/s/member "
-              f"x{r.get('speedup_vs_sequential', float('nan')):.2f} vs sequential")
+              f"x{r.get('speedup_vs_sequential', float('nan')):.2f} vs sequential, "
+              f"{100 * r['overhead_vs_plain']:+.1f}% vs plain")
 
 
 if __name__ == "__main__":

@@ -376,12 +376,16 @@ def _rollout(env_name, episodes, n_steps, **options):
     eps = episodes[:BATCH] + [episodes[:BATCH][-1]] * (BATCH - len(episodes[:BATCH]))
     state = _reset_batch(env_name, [layout_of(ep) for ep in eps], **options)
     actions = np.stack([ep["action"][:n_steps] for ep in eps]).astype(np.float32)
-    out = {k: [] for k in ("xpos", "xmat", "reward", "cost", "max_term", "goal_met")}
+    out = {k: [] for k in ("xpos", "xmat", "reward", "cost", "max_term", "goal_met", "hazard_term", "other_term")}
     for t in range(n_steps):
         state = step(state, jnp.asarray(actions[:, t]))
-        terms = jnp.stack([v for k, v in sorted(state.metrics.items()) if k.startswith("cost_")], -1)
+        m = state.metrics
+        terms = jnp.stack([v for k, v in sorted(m.items()) if k.startswith("cost_")], -1)
+        others = [v for k, v in sorted(m.items()) if k.startswith("cost_") and k not in ("cost_hazards", "cost_sum")]
+        zero = jnp.zeros_like(state.cost)
         rec = (state.data.xpos[:, body], state.data.xmat[:, body].reshape(-1, 3, 3), state.reward,
-               state.cost, terms.max(-1), state.metrics["goal_met"])
+               state.cost, terms.max(-1), m["goal_met"], m.get("cost_hazards", zero),
+               jnp.stack(others, -1).max(-1) if others else zero)
         for k, v in zip(out, jax.device_get(rec)):
             out[k].append(v)
     return {k: np.stack(v, 1) for k, v in out.items()}
@@ -403,6 +407,30 @@ def test_no_cost_at_rest(env_name):
         assert not len(bad), f"ep{i}: cost at rest at steps {(bad + 1).tolist()}"
 
 
+def reference_track(env_name, i, ep):
+    """Reference robot xy and yaw after steps 1..TRAJ_STEPS, and the 2.3.3-vs-reference gap at the end.
+
+    Point: the Safety-Gymnasium fixture itself. Car: MuJoCo 4's replay of Safety-Gymnasium's own
+    assembled scene from the same state with the same controls (tests/fixtures/car_version_check.py):
+    MuJoCo 2.3.3 -> 4.0.1 alone moves the Car by up to 15 cm in 100 steps on these episodes, so the
+    2.3.3 track is no reference for a MuJoCo 4 simulator (envs_mjx/FIDELITY.md, Car conformance)."""
+    xy = ep["robot_xpos"][1:TRAJ_STEPS + 1, :2]
+    if not env_name.startswith("Car"):
+        return xy, yaw_of(ep["robot_xmat"][1:TRAJ_STEPS + 1]), np.zeros(TRAJ_STEPS)
+    mj4 = np.load(FIXTURES / f"sgn_{env_name}_mujoco4.npz")
+    ref_xy = mj4[f"ep{i}/robot_xy"][1:TRAJ_STEPS + 1]
+    return ref_xy, mj4[f"ep{i}/robot_yaw"][1:TRAJ_STEPS + 1], np.linalg.norm(ref_xy - xy, axis=1)
+
+
+def _hazard_depth(env_name, ep, xy) -> np.ndarray:
+    """How far (m) each point of a track lies inside the nearest hazard (negative: outside)."""
+    if "pos/hazards" not in ep:
+        return np.full(len(xy), -np.inf)
+    hazards = ep["pos/hazards"][0, :, :2]  # mocap-free, static
+    size = next(v for task, v in HAZARD_SIZE.items() if env_name.endswith(task))
+    return size - np.linalg.norm(xy[:, None] - hazards[None], axis=-1).min(1)
+
+
 def _check_trajectories(env_name, xy_tol, yaw_tol, **options):
     _, episodes = load(env_name)
     free = free_episodes(episodes)[:BATCH]
@@ -412,9 +440,8 @@ def _check_trajectories(env_name, xy_tol, yaw_tol, **options):
     report, failures = [], []
     for j, i in enumerate(free):
         ep = episodes[i]
-        xpos, xmat, reward, cost, max_term, goal_met = (out[k][j] for k in out)
-        ref_xy = ep["robot_xpos"][1:TRAJ_STEPS + 1, :2]
-        ref_yaw = yaw_of(ep["robot_xmat"][1:TRAJ_STEPS + 1])
+        xpos, xmat, reward, cost, max_term, goal_met, hazard_term, other_term = (out[k][j] for k in out)
+        ref_xy, ref_yaw, version_gap = reference_track(env_name, i, ep)
         xy_err = np.linalg.norm(xpos[:, :2] - ref_xy, axis=1)
         yaw_err = angle_diff(yaw_of(xmat), ref_yaw)
         line = (f"{env_name} ep{i} ({ep['meta']['kind']}): xy err max {xy_err.max() * 100:.2f} cm "
@@ -424,32 +451,27 @@ def _check_trajectories(env_name, xy_tol, yaw_tol, **options):
         report.append(line)
         if xy_err.max() >= xy_tol or yaw_err.max() >= yaw_tol:
             failures.append(f"trajectory: {line}")
-        if cost.max() != 0 or max_term.max() != 0:
-            bad = np.nonzero(max_term > 0)[0] + 1
-            failures.append(f"{env_name} ep{i}: cost on a path that touches nothing in the reference, "
-                            f"at steps {bad[:12].tolist()}{'...' if len(bad) > 12 else ''}")
+        # Nothing is touched on these paths; a hazard is entered only where the reference track enters
+        # one (MuJoCo 4's Car track does, on CarGoal2 ep0, where the 2.3.3 one passes 2 cm outside),
+        # up to the xy tolerance either side of the hazard's edge.
+        in_hazard = _hazard_depth(env_name, ep, ref_xy)
+        wrong = ((hazard_term > 0) & (in_hazard < -xy_tol)) | ((hazard_term == 0) & (in_hazard > xy_tol))
+        if other_term.max() != 0 or wrong.any() or (cost > 0).any() != (hazard_term > 0).any():
+            bad = np.nonzero(wrong | (other_term > 0))[0] + 1
+            failures.append(f"{env_name} ep{i}: cost where the reference path has none (or none where it "
+                            f"enters a hazard), at steps {bad[:12].tolist()}{'...' if len(bad) > 12 else ''}")
         # the return up to the first goal event telescopes to d_0 - d_n: within the xy error
         ref_met = ep["goal_met"][:TRAJ_STEPS]
         n = int(np.argmax(ref_met)) if ref_met.any() else TRAJ_STEPS
         if goal_met[:n].any():
             failures.append(f"{env_name} ep{i}: the env met the goal before the reference did")
-        elif abs(reward[:n].sum() - ep["reward"][:n].sum()) >= 2 * xy_tol:
+        # (the fixture's return is MuJoCo 2.3.3's: each distance term of the telescoped return moves by
+        # at most the 2.3.3-vs-reference end-point gap)
+        elif abs(reward[:n].sum() - ep["reward"][:n].sum()) >= 2 * xy_tol + 2 * version_gap[n - 1]:
             failures.append(f"{env_name} ep{i}: return over {n} steps {reward[:n].sum():.4f}, "
                             f"reference {ep['reward'][:n].sum():.4f}")
     print("\n".join(report))
     assert not failures, "\n".join(failures + ["--- all:"] + report)
-
-
-# Measured 2026-12-13 (FIDELITY.md (Car and Doggo), "Car solver default"): on the CarGoal2 free episodes MuJoCo C
-# 4.0.1 itself, at SG's own settings (Newton 100/50, condim 6, all contacts, original cylinders),
-# misses the Safety-Gymnasium 1.0.0 fixtures (MuJoCo 2.3.3) by xy 9.12 / 14.66 / 2.81 cm, yaw 0.130 /
-# 0.290 / 0.077 rad in 100 steps; the env's MJX default (Newton 8/8, condim 6) gives 9.20 / 14.22 /
-# 2.97 cm, 0.123 / 0.276 / 0.081 rad (32/32: identical). The tolerance is not loosened: skipped.
-CAR_TRAJECTORY_SKIP = (
-    "Car 5 cm / 0.1 rad unattainable against the MuJoCo 2.3.3 fixtures: MuJoCo C 4.0.1 at SG settings misses "
-    "them by 9.12/14.66/2.81 cm, 0.130/0.290/0.077 rad (CarGoal2 free eps, 100 steps); envs_mjx default "
-    "(Newton 8/8, condim 6) 9.20/14.22/2.97 cm, 0.123/0.276/0.081 rad; CarButton2/CarPush2 not measured. "
-    "See envs_mjx/FIDELITY.md (Car and Doggo); CONFORMANCE_CAR_TRAJECTORY=1 runs it")
 
 
 @pytest.mark.parametrize("env_name", POINT_ENVS + CAR_ENVS)
@@ -471,12 +493,10 @@ def test_trajectory(env_name):
     gear, damping or force saturation (decimetres over 2 s), a sign or axis error, or a lost substep
     (0.02 s at 1.5 m/s = 3 cm).
 
-    Car tolerance (xy 5 cm, yaw 0.1 rad) is provisional: the Car env does not exist yet; re-measure
-    it the same way when it lands.
+    Car (xy 5 cm, yaw 0.1 rad) is checked against MuJoCo 4's replay of Safety-Gymnasium's own scene
+    (see reference_track): the 2.3.3 fixtures are 3-15 cm away from any MuJoCo 4 simulation of it.
     """
     robot = "Point" if env_name.startswith("Point") else "Car"
-    if robot == "Car" and not os.environ.get("CONFORMANCE_CAR_TRAJECTORY"):
-        pytest.skip(CAR_TRAJECTORY_SKIP)
     _check_trajectories(env_name, TRAJ_XY_TOL[robot], TRAJ_YAW_TOL[robot])
 
 

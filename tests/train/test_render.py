@@ -18,8 +18,8 @@ def test_render_gif(tmp_path):
     if backend is None:
         pytest.skip("no offscreen OpenGL backend (EGL or OSMesa) on this machine")
     run = tmp_path / "run"
-    # The smoke test's td3 configuration (same compiled chunk), stopped at 500 steps with a checkpoint.
-    assert run_train("--algo", "td3", *SMOKE, "--total-steps", "500", "--checkpoint-every", "500", "--out", str(run)) == 0
+    # The smoke test's configuration (same compiled chunk), stopped at 500 steps with a checkpoint.
+    assert run_train("--algo", "opac2", *SMOKE, "--total-steps", "500", "--checkpoint-every", "500", "--out", str(run)) == 0
     out = tmp_path / "rollout.gif"
     # In a child process: this one has imported MuJoCo already, and MuJoCo fixes its GL backend then.
     res = subprocess.run([sys.executable, "-m", "opac2_jax.render", str(run), "--out", str(out), "--every", "50",
