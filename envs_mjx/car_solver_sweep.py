@@ -2,6 +2,7 @@
 
     python -m envs_mjx.car_solver_sweep 2/4/3 8/8/6 ...   # iterations/ls_iterations/condim
     python -m envs_mjx.car_solver_sweep C                  # MuJoCo C (4.0.1) rows, no MJX, ~1 min
+    python -m envs_mjx.car_solver_sweep CarButton2 C16/16/6   # one pruned C row, another env
     JAX_ENABLE_X64=1 python -m envs_mjx.car_solver_sweep 8/8/6   # float64 MJX
 
 Per setting: over the free episodes (100 recorded actions), max xy / yaw error against the Car's
@@ -54,8 +55,9 @@ def run(env_name, it, ls, cd):
           f"finite {bool(np.isfinite(zs).all())}; {time.time() - t0:.0f} s", flush=True)
 
 
-def c_rows(env_name="CarGoal2"):
-    """The same free episodes in MuJoCo C (float64): SG settings with cylinders, and pruned settings."""
+def c_rows(env_name="CarGoal2", settings=None):
+    """The same free episodes in MuJoCo C (float64): SG settings with cylinders, and pruned settings
+    (or only the pruned `settings`, (iterations, ls_iterations, condim) triples)."""
     import envs_mjx
     from envs_mjx import fidelity_robots as fr
     from envs_mjx.physics import Physics
@@ -63,10 +65,14 @@ def c_rows(env_name="CarGoal2"):
     env = envs_mjx.make(env_name)
     _, eps = tc.load(env_name)
     free = tc.free_episodes(eps)
-    for label, phys, sub in (("C faithful (SG settings, cylinders)", Physics.faithful(), False),
-                             ("C pruned 8/8 condim 6 (box proxies)", Physics(iterations=8, ls_iterations=8, condim=6), True),
-                             ("C pruned 4/8 condim 6", Physics(iterations=4, ls_iterations=8, condim=6), True),
-                             ("C pruned 2/4 condim 3", Physics(iterations=2, ls_iterations=4, condim=3), True)):
+    rows = (("C faithful (SG settings, cylinders)", Physics.faithful(), False),
+            ("C pruned 8/8 condim 6 (box proxies)", Physics(iterations=8, ls_iterations=8, condim=6), True),
+            ("C pruned 4/8 condim 6", Physics(iterations=4, ls_iterations=8, condim=6), True),
+            ("C pruned 2/4 condim 3", Physics(iterations=2, ls_iterations=4, condim=3), True))
+    if settings:
+        rows = tuple((f"C pruned {i}/{l} condim {c}", Physics(iterations=i, ls_iterations=l, condim=c), True)
+                     for i, l, c in settings)
+    for label, phys, sub in rows:
         sim = fr.CSim(env, phys, sub)
         xs, ys = [], []
         for i in free:
@@ -84,6 +90,9 @@ if __name__ == "__main__":
     for a in sys.argv[1:]:
         if a == "C":
             c_rows(name)
+            continue
+        if a.startswith("C") and a[1:2].isdigit():  # e.g. C16/16/6: one pruned C row
+            c_rows(name, [tuple(map(int, a[1:].split("/")))])
             continue
         if a.startswith(("Car", "Point")):
             name = a

@@ -28,8 +28,9 @@ CAR = Robot(
     floor_geoms=("robot", "back_bumper", "back_connector", "front_bumper", "front_connector") + WHEELS + ("rear",),
     proxies=tuple((w, f"{w}_proxy") for w in WHEELS),
     # Newton 2/4 launches the car off the floor (z up to 0.3-0.95 m) and, in MJX float32, moves
-    # resting vases (spurious vase-velocity cost on 99.7 % of steps). 8/8 with condim-6 floor pairs
-    # reproduces SG in MuJoCo C (0.00 cm at 100 steps) and keeps the MJX car on its wheels with no
-    # cost at rest; MJX still drifts 3-14 cm from Safety-Gymnasium in 100 steps (FIDELITY.md (Car and Doggo)).
-    solver=(("iterations", 8), ("ls_iterations", 8), ("condim", 6)),
+    # resting vases (spurious vase-velocity cost on 99.7 % of steps). With condim-6 pairs, 8/8 is
+    # enough in the CarGoal2 scene, but the Button2/Push2 scenes (gremlins, buttons, the box in the
+    # same global solve) need 12/12 to reproduce SG's own settings in MuJoCo C (0.33 cm vs 5.4 cm
+    # at 8/8; 16/16 and 32/32 identical to 12/12). See FIDELITY.md (Car and Doggo).
+    solver=(("iterations", 12), ("ls_iterations", 12), ("condim", 6)),
 )
