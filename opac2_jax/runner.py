@@ -111,8 +111,10 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
         if given != getattr(default, f) and given != kept:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
-                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged, devices=cli.devices,
-                               distributed=cli.distributed,
+                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
+                               # the saved topology unless the command line names another
+                               devices=cli.devices if cli.devices != default.devices else saved.devices,
+                               distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
                                total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
 
 
