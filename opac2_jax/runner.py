@@ -118,14 +118,17 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
                                total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
 
 
-def prepare_run_dir(cfg: TrainConfig) -> pathlib.Path:
-    """Choose and check the run directory; refuse to clobber an existing run."""
+def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
+    """Choose and check the run directory; refuse to clobber an existing run. With modify=False
+    only the checks run (the other processes of a jax.distributed run; process 0 prepares)."""
     run_dir = cfg.out or pathlib.Path("runs") / f"{cfg.env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
     if cfg.resume is None and run_dir.exists() and any(run_dir.iterdir()):
         if not cfg.overwrite:
             raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
         if not (run_dir / "config.json").exists():
             raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
+    if not modify:
+        return run_dir
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         probe = run_dir / ".write_test"
@@ -202,8 +205,14 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         run_dir = cfg.resume
         if not (run_dir / "checkpoints").exists():
             raise ConfigError(f"--resume {run_dir}: no checkpoints directory")
-    # Process 0 checks and prepares the directory; the others wait for it (a shared filesystem).
-    run_dir = prepare_run_dir(cfg) if dist.is_primary() else (cfg.out or cfg.resume)
+    # Every process checks the directory (a shared filesystem), so bad input fails everywhere at once;
+    # then process 0 alone creates or clears it while the others wait.
+    if dist.process_count() > 1 and cfg.out is None:
+        raise ConfigError("--out is required under jax.distributed (every process must name the same directory)")
+    run_dir = prepare_run_dir(cfg, modify=False)
+    dist.barrier("run directory checked")
+    if dist.is_primary():
+        prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen above, once
     dist.barrier("run directory ready")
 
     iters = max(1, cfg.chunk_steps // cfg.num_envs)
