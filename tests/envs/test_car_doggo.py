@@ -215,7 +215,8 @@ def test_random_actions_stay_finite(name):
 def test_resting_vases_cost_nothing(name):
     """10 zero-action steps from sampled layouts: no vase-velocity cost. At Newton 2/4 / condim 3 MJX
     fails this for both robots (Car: vase cost on 99.7 % of steps; Doggo: summed vase speed up to ~40
-    m/s, MuJoCo C 0.0): why both robots default to 8/8 / condim 6 (robots/*.py `solver`)."""
+    m/s, MuJoCo C 0.0): why both robots default to condim 6 with 8+ Newton iterations (Car 12/12, Doggo 8/8;
+    robots/*.py `solver`)."""
     p = H.programs(name)
     s = H.reset_batch(p, seed=1)
     speeds = []
