@@ -4,8 +4,8 @@ Default ("faithful first"): each robot's ORIGINAL integration split (Point 0.002
 0.004 x 10, Doggo 0.01 x 10: `timestep=None, substeps=None` is resolved per robot by `resolve`),
 with the MJX engineering that FIDELITY.md shows leaves the measured quantities unchanged (explicit
 contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations). Solver settings
-left at None resolve per robot (`Robot.solver`): the Car and the Doggo use Newton 8/8 with condim 6
-(FIDELITY.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX).
+left at None resolve per robot (`Robot.solver`): condim 6 with Newton 12/12 for the Car and 8/8 for the
+Doggo (FIDELITY.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX).
 
 `preset="fast"` (`make(name, preset="fast")`, or `Physics.preset("fast")`) keeps all of that but
 integrates with timesteps of at least 0.005 s (Point 0.005 x 4): ~2.5x fewer substeps, at the
@@ -107,7 +107,7 @@ class Physics:
     def apply(self, spec: mujoco.MjSpec) -> None:
         """Write the solver options into an MjSpec (the split must be resolved)."""
         if not self.resolved or None in (self.iterations, self.ls_iterations, self.condim):
-            raise ValueError("Physics.timestep/substeps unresolved: call physics.resolve(robot) first")
+            raise ValueError("Physics split or solver settings unresolved: call physics.resolve(robot) first")
         opt = spec.option
         opt.timestep = self.timestep
         opt.iterations = self.iterations

@@ -228,7 +228,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     # Members of different hyperparameters but the same seed share initial keys on purpose: the
     # comparison between values is then paired, as separate runs with the same --seed would be.
     t0 = time.time()
-    from opac2_jax.sharding import init_state, make_mesh, shard_state
+    from opac2_jax.sharding import init_state, make_mesh
 
     mesh = make_mesh(cfg.devices, len(members))
     state = init_state(trainer, keys, stacked, mesh)
@@ -241,7 +241,6 @@ def run(cfg: TrainConfig) -> pathlib.Path:
             state, meta = checkpointer.restore(state) if checkpointer else (None, None)
         except CheckpointError as exc:
             raise ConfigError(str(exc))
-        state = shard_state(state, mesh)
         resumed_from = int(state.step)
         if not meta.get("buffers", True):
             print("[opac2-jax] warning: this checkpoint holds no replay buffers; the resumed run is not exact.",
@@ -293,14 +292,15 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         while step < cfg.total_steps and not stop:
             t = time.time()
             state, metrics = chunk(state)
-            metrics = dist.gather(metrics)
+            # one gather per chunk (an all-gather between processes under jax.distributed)
+            metrics, diverged, diverged_step = dist.gather(
+                (metrics, state.members.diverged, state.members.diverged_step))
             dt = time.time() - t
             train_s += dt
             step = int(state.step)
             metrics["perf/env_steps_per_s"] = np.full(len(members), steps_per_chunk / dt)
             metrics["perf/updates_per_s"] = metrics["updates"] / dt
             metrics["time"] = np.full(len(members), time.time() - t0)
-            diverged, diverged_step = dist.gather((state.members.diverged, state.members.diverged_step))
             metrics["diverged"] = (diverged > 0).astype(float)
             writer.write("train", step, dist.rows(metrics, owned))
             progress.update(step, metrics)

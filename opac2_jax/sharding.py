@@ -70,13 +70,3 @@ def init_state(trainer: Any, keys: Any, hparams: Any, mesh: Mesh | None) -> Any:
     shardings = state_shardings(jax.eval_shape(trainer.init, keys, hparams), mesh)
     return jax.jit(trainer.init, out_shardings=shardings)(keys, hparams)
 
-
-def shard_state(state: Any, mesh: Mesh | None) -> Any:
-    """Place the member axis of every member leaf on the mesh; replicate the shared counters."""
-    if mesh is None:
-        return state
-    split = NamedSharding(mesh, P("members"))
-    whole = NamedSharding(mesh, P())
-    members = jax.tree.map(lambda x: jax.device_put(x, split), state.members)
-    return state.replace(members=members, step=jax.device_put(state.step, whole),
-                         iteration=jax.device_put(state.iteration, whole))

@@ -5,7 +5,7 @@ import sys
 
 import jax
 
-from opac2_jax.sharding import make_mesh, shard_state
+from opac2_jax.sharding import init_state, make_mesh
 from tests.train._util import TOY, run_train
 
 out = sys.argv[1]
@@ -27,8 +27,8 @@ spec = LoopSpec(num_envs=5, utd=1, batch_size=64, buffer_size=5000, val_buffer_s
                 initial_steps=0, update_after=0, chunk_iterations=2)
 trainer = Trainer(runner.make_env(cfg.env, {}), algo, algo_config, spec)
 mesh = make_mesh("4", 4)
-state = shard_state(trainer.init(jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
-                                 jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams)), mesh)
+state = init_state(trainer, jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
+                   jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams), mesh)  # as train.py builds it
 state, _ = trainer.chunk(state)
 placed = []
 for leaf in jax.tree.leaves(state.members):
