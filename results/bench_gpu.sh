@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# The GPU measurements of issues 3 and 8 in one device call, in priority order, each part capped so
+# a slow one cannot take the others' time. JSONs and logs go to $OUT (copy them into the repo after).
+#   usage: bash results/bench_gpu.sh [part...]   parts: trainer goal2 rest (default: all three)
+set -u
+export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
+PARTS=${*:-trainer goal2 rest}
+for part in $PARTS; do
+  case $part in
+    trainer)  # issue 8: the sharded path on one device vs the plain one; update cost at 1, 5, 32 members
+      timeout 240 python3 -m opac2_jax.benchmark --gpu --update-members 1,5,32 --updates 200 --num-envs 64 \
+        --members 5 --iterations 100 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
+      echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;
+    goal2)  # issue 3: the Car and Doggo throughput targets
+      timeout 300 python3 -m envs_mjx.benchmark --envs CarGoal2,DoggoGoal2 --sizes 80,1280,8192 --steps 20 \
+        --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_car_doggo.json" > "$OUT/goal2.log" 2>&1
+      echo "goal2 rc $?"; tail -n 10 "$OUT/goal2.log" ;;
+    rest)  # issue 3: the other six envs at the 80-env latency point
+      timeout 300 python3 -m envs_mjx.benchmark --envs PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2 \
+        --sizes 80 --steps 20 --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_rest.json" > "$OUT/rest.log" 2>&1
+      echo "rest rc $?"; tail -n 10 "$OUT/rest.log" ;;
+  esac
+done
