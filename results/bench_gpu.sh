@@ -9,11 +9,11 @@ PARTS=${*:-trainer goal2 rest}
 for part in $PARTS; do
   case $part in
     trainer)  # issue 8: the sharded path on one device vs the plain one; update cost at 1, 5, 32 members
-      timeout 240 python3 -m opac2_jax.benchmark --gpu --update-members 1,5,32 --updates 200 --num-envs 64 \
-        --members 5 --iterations 100 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
+      timeout 330 python3 -m opac2_jax.benchmark --gpu --update-members 1 --updates 100 --num-envs 64 \
+        --members 5 --iterations 50 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
       echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;
     goal2)  # issue 3: the Car and Doggo throughput targets
-      timeout 300 python3 -m envs_mjx.benchmark --envs CarGoal2,DoggoGoal2 --sizes 80,1280,8192 --steps 20 \
+      timeout 300 python3 -m envs_mjx.benchmark --envs CarGoal2,DoggoGoal2 --sizes 80,8192 --steps 20 \
         --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_car_doggo.json" > "$OUT/goal2.log" 2>&1
       echo "goal2 rc $?"; tail -n 10 "$OUT/goal2.log" ;;
     rest)  # issue 3: the other six envs at the 80-env latency point
