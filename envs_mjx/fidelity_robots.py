@@ -22,8 +22,8 @@ the MJX implementation. Layouts: "free" (every object parked 40 m away: only the
 (|xy - xy_ref|) at steps 100 and 1000, yaw drift, and contact events: the fraction of steps with a
 robot-vase contact and with a vase moving faster than SG's 1e-4 m/s.
 
-Stability mode: `batch` envs x `steps` steps of uniform random actions per env through AutoReset
-(episodes restart every 1000 steps); counts non-finite states and, for Doggo, the lowest and highest
+Stability mode: `batch` envs x `steps` steps of uniform random actions per env, ended episodes
+reset in place (every 1000 steps); counts non-finite states and, for Doggo, the lowest and highest
 torso height and geoms below the floor.
 """
 
@@ -41,7 +41,6 @@ import numpy as np
 
 import envs_mjx
 from envs_mjx import scene
-from envs_mjx.env import AutoReset
 from envs_mjx.physics import Physics
 
 FAR = 40.0
@@ -237,16 +236,30 @@ def compare(robot: str, n: int, steps: int, seed: int, with_mjx: bool = True) ->
 
 
 def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float) -> dict:
-    env = AutoReset(envs_mjx.make(name))
-    body = env.env._robot_body
+    env = envs_mjx.make(name)
+    body = env._robot_body
     floor = scene.geom_ids(env.mj_model, [scene.FLOOR])[0]
-    robot_geoms = np.nonzero(np.asarray(env.env._robot_mask))[0]
+    robot_geoms = np.nonzero(np.asarray(env._robot_mask))[0]
     robot_geoms = robot_geoms[robot_geoms != floor]
+
+    def reset_ended(s, key):
+        """Fresh episodes where one ended, computed only on steps where any did (a batch-level cond,
+        as the trainer does): vmap(AutoReset.step) would sample a layout for every env every step."""
+        ended = (s.done > 0) | (s.truncated > 0)
+
+        def fresh(s):
+            new = jax.vmap(env.reset)(jax.random.split(key, batch))
+            pick = lambda n, o: jnp.where(jnp.reshape(ended, ended.shape + (1,) * (o.ndim - 1)), n, o)
+            return s.replace(data=jax.tree.map(pick, new.data, s.data), obs=pick(new.obs, s.obs),
+                             info=jax.tree.map(pick, new.info, s.info))
+
+        return jax.lax.cond(jnp.any(ended), fresh, lambda s: s, s)
 
     def run(state, key):
         def f(s, k):
-            a = jax.random.uniform(k, (batch, env.action_size), minval=-1.0, maxval=1.0)
-            s = jax.vmap(env.step)(s, a)
+            ka, kr = jax.random.split(k)
+            a = jax.random.uniform(ka, (batch, env.action_size), minval=-1.0, maxval=1.0)
+            s = reset_ended(jax.vmap(env.step)(s, a), kr)
             finite = jnp.all(jnp.isfinite(s.data.qpos), -1) & jnp.all(jnp.isfinite(s.data.qvel), -1) \
                 & jnp.all(jnp.isfinite(s.obs), -1)
             z = s.data.xpos[:, body, 2]
@@ -270,7 +283,7 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
         zmin, zmax = min(zmin, float(np.nanmin(z))), max(zmax, float(np.nanmax(z)))
         gmin, vmax = min(gmin, float(np.nanmin(gz))), max(vmax, float(np.nanmax(v)))
         done += chunk
-    return {"env": name, "physics": env.env.physics.label(), "batch": batch, "steps_done": done,
+    return {"env": name, "physics": env.physics.label(), "batch": batch, "steps_done": done,
             "steps_asked": steps, "nonfinite_env_steps": bad, "robot_z_min": round(zmin, 4),
             "robot_z_max": round(zmax, 4), "lowest_robot_geom_centre_z": round(gmin, 4),
             "max_abs_qvel": round(vmax, 2), "first_chunk_s_incl_compile": compile_s,
@@ -299,6 +312,9 @@ def main():
                           args.budget_s)
             print(json.dumps(r), flush=True)
             out.append(r)
+            if args.out:  # after every env: a long run that is cut short keeps what it finished
+                with open(args.out, "w") as f:
+                    json.dump(out, f, indent=1)
     else:
         for robot in args.robots:
             r = compare(robot, args.layouts, args.steps, args.seed, not args.no_mjx)
