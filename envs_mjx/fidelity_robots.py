@@ -42,6 +42,7 @@ import numpy as np
 import envs_mjx
 from envs_mjx import scene
 from envs_mjx.physics import Physics
+from envs_mjx.vector import VectorEnv
 
 FAR = 40.0
 VASE_SPEED = 1e-4
@@ -242,34 +243,23 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
     robot_geoms = np.nonzero(np.asarray(env._robot_mask))[0]
     robot_geoms = robot_geoms[robot_geoms != floor]
 
-    def reset_ended(s, key):
-        """Fresh episodes where one ended, computed only on steps where any did (a batch-level cond,
-        as the trainer does): vmap(AutoReset.step) would sample a layout for every env every step."""
-        ended = (s.done > 0) | (s.truncated > 0)
+    venv = VectorEnv(env, batch)  # the trainer's batched env: ended episodes reset under one batch-level cond
 
-        def fresh(s):
-            new = jax.vmap(env.reset)(jax.random.split(key, batch))
-            pick = lambda n, o: jnp.where(jnp.reshape(ended, ended.shape + (1,) * (o.ndim - 1)), n, o)
-            return s.replace(data=jax.tree.map(pick, new.data, s.data), obs=pick(new.obs, s.obs),
-                             info=jax.tree.map(pick, new.info, s.info))
-
-        return jax.lax.cond(jnp.any(ended), fresh, lambda s: s, s)
-
-    def run(state, key):
-        def f(s, k):
-            ka, kr = jax.random.split(k)
-            a = jax.random.uniform(ka, (batch, env.action_size), minval=-1.0, maxval=1.0)
-            s = reset_ended(jax.vmap(env.step)(s, a), kr)
+    def run(carry, key):
+        def f(carry, k):
+            s, reset_keys = carry
+            a = jax.random.uniform(k, (batch, env.action_size), minval=-1.0, maxval=1.0)
+            s, reset_keys = venv.step(s, a, reset_keys)
             finite = jnp.all(jnp.isfinite(s.data.qpos), -1) & jnp.all(jnp.isfinite(s.data.qvel), -1) \
                 & jnp.all(jnp.isfinite(s.obs), -1)
             z = s.data.xpos[:, body, 2]
             gz = s.data.geom_xpos[:, robot_geoms, 2]
-            return s, (finite, z, jnp.min(gz, -1), jnp.max(jnp.abs(s.data.qvel), -1))
+            return (s, reset_keys), (finite, z, jnp.min(gz, -1), jnp.max(jnp.abs(s.data.qvel), -1))
 
-        return jax.lax.scan(f, state, jax.random.split(key, chunk))
+        return jax.lax.scan(f, carry, jax.random.split(key, chunk))
 
     t0 = time.time()
-    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(seed), batch))
+    state = jax.jit(venv.reset)(jax.random.PRNGKey(seed))  # (states, reset keys); raw keys, as the trainer uses
     run = jax.jit(run)
     done, bad, zmin, zmax, gmin, vmax, compile_s = 0, 0, np.inf, -np.inf, np.inf, 0.0, None
     key = jax.random.key(seed + 1)

@@ -8,7 +8,7 @@ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 PARTS=${*:-trainer goal2 rest}
 for part in $PARTS; do
   case $part in
-    trainer)  # issue 8: the sharded path on one device vs the plain one; update cost at 1, 5, 32 members
+    trainer)  # issue 8: the sharded path on one device vs the plain one (64 envs x 5 members)
       timeout 330 python3 -m opac2_jax.benchmark --gpu --update-members 1 --updates 100 --num-envs 64 \
         --members 5 --iterations 50 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
       echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;

@@ -11,12 +11,14 @@ import json
 import math
 from pathlib import Path
 
+from opac2_jax.records import read_jsonl
+
 WALL_CLOCK_KEYS = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 
 
 def _records(run: Path, member: int) -> list[dict]:
-    lines = (run / "members" / str(member) / "metrics.jsonl").read_text().splitlines()
-    return [{k: v for k, v in json.loads(s).items() if k not in WALL_CLOCK_KEYS} for s in lines]
+    recs = read_jsonl(run / "members" / str(member) / "metrics.jsonl")
+    return [{k: v for k, v in r.items() if k not in WALL_CLOCK_KEYS} for r in recs]
 
 
 def max_rel_diff(a: list[dict], b: list[dict]) -> float:
