@@ -223,8 +223,11 @@ def load_run(run_dir: Path) -> list[Member]:
     return members
 
 
-def load_runs(run_dirs: Iterable[Path | str]) -> list[Member]:
-    """Members of every run directory, in the order given; a directory named twice counts once."""
+def load_runs(run_dirs: Iterable[Path | str], max_step: float | None = None) -> list[Member]:
+    """Members of every run directory, in the order given; a directory named twice counts once.
+
+    `max_step` drops every record past that env step, so runs of different lengths compare at an
+    equal budget (a run stopped early against the same steps of a finished one)."""
     seen: set[Path] = set()
     members = []
     for run_dir in map(Path, run_dirs):
@@ -232,6 +235,10 @@ def load_runs(run_dirs: Iterable[Path | str]) -> list[Member]:
         if key not in seen:
             seen.add(key)
             members += load_run(run_dir)
+    if max_step is not None:
+        for member in members:
+            member.train = [r for r in member.train if _to_float(r.get("step")) <= max_step]
+            member.eval = [r for r in member.eval if _to_float(r.get("step")) <= max_step]
     return members
 
 
@@ -278,6 +285,9 @@ class FinalScore:
     step: float
     norm_reward: float = math.nan
     norm_cost: float = math.nan
+    q_error: float = math.nan
+    q_error_norm: float = math.nan
+    td_val_var: float = math.nan
 
 
 def final_scores(members: Sequence[Member], metric: str, last_k: int) -> tuple[list[FinalScore], list[str]]:
@@ -290,7 +300,9 @@ def final_scores(members: Sequence[Member], metric: str, last_k: int) -> tuple[l
             notes.append(f"{member.run_dir} member {member.index}: no finite {keys['reward']}, skipped")
             continue
         values = {name: final_value(series(member, key)[1], last_k) for name, key in keys.items()}
-        scores.append(FinalScore(member, values["reward"], values["incentive"], values["cost"], float(steps[-1])))
+        diags = {name: final_value(series(member, f"diag/{name}")[1], last_k) for name in DIAG_COLUMNS}
+        scores.append(FinalScore(member, values["reward"], values["incentive"], values["cost"], float(steps[-1]),
+                                 **diags))
     return scores, notes
 
 
@@ -520,6 +532,9 @@ def _curve_strata(
 
 
 COLUMNS = ("reward", "incentive", "cost", "norm_reward", "norm_cost")
+# The paper's value diagnostics (Fig. 1): final Q error, in return units and over mean |MC return|,
+# and validation TD-error variance, averaged over the same last k eval records.
+DIAG_COLUMNS = ("q_error", "q_error_norm", "td_val_var")
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float, float]:
@@ -538,7 +553,7 @@ def per_env_rows(scores: Sequence[FinalScore]) -> list[dict]:
         for group, group_scores in groups_of([s for s in scores if s.member.env == env]).items():
             row: dict = {"env": env, "algo": group, "n_seeds": len(group_scores)}
             row["min_step"] = min(s.step for s in group_scores)
-            for column in COLUMNS:
+            for column in COLUMNS + DIAG_COLUMNS:
                 row[f"{column}_mean"], row[f"{column}_std"] = _mean_std([getattr(s, column) for s in group_scores])
             rows.append(row)
     return rows
@@ -586,7 +601,19 @@ def per_env_markdown(rows: Sequence[dict], metric: str, last_k: int) -> str:
         f"Final scores: mean of the last {last_k} finite records of `{metric}` (and its incentive/cost "
         "companions) per member; mean ± sample std over seeds. `steps` = fewest env steps of any member.\n\n"
     )
-    return "# Per-env final scores\n\n" + note + markdown_table(header, body)
+    diag_header = ["env", "algorithm", "seeds", "Q error", "Q error / mean abs(MC return)", "validation TD variance"]
+    diag_body = [
+        [r["env"], r["algo"], str(r["n_seeds"])]
+        + [_pm(r[f"{c}_mean"], r[f"{c}_std"], 3) for c in DIAG_COLUMNS]
+        for r in rows
+    ]
+    diag_note = (
+        f"\n## Value diagnostics (paper Fig. 1)\n\nMean of the last {last_k} eval records of `diag/q_error` "
+        "(critic minus discounted Monte Carlo return; negative is underestimation), `diag/q_error_norm` and "
+        "`diag/td_val_var` (mean squared TD error on held-out transitions); mean ± sample std over seeds.\n\n"
+    )
+    return ("# Per-env final scores\n\n" + note + markdown_table(header, body) + "\n" + diag_note
+            + markdown_table(diag_header, diag_body))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -630,6 +657,7 @@ def final_score_rows(scores: Sequence[FinalScore]) -> list[dict]:
             "cost": s.cost,
             "norm_reward": s.norm_reward,
             "norm_cost": s.norm_cost,
+            **{name: getattr(s, name) for name in DIAG_COLUMNS},
         }
         for s in scores
     ]
@@ -663,7 +691,8 @@ def aggregate_markdown(result: dict) -> str:
         f"Normalised reward = reward / reference incentive; normalised cost = cost / reference cost "
         f"(reference: `{settings['reference']}`). IQM = 25%-trimmed mean over all seeds × tasks. "
         f"Brackets: 95% percentile CI from a stratified bootstrap (seeds resampled within each task), "
-        f"{settings['reps']} resamples, seed {settings['seed']}.\n",
+        f"{settings['reps']} resamples, seed {settings['seed']}."
+        + (f" Records past step {settings['max_step']:,} are ignored." if settings.get("max_step") else "") + "\n",
         markdown_table(header, rows),
         "\n## References\n",
         markdown_table(["env", "incentive (Ret)", "cost", "source"], ref_rows),
@@ -681,9 +710,10 @@ def analyse(
     seed: int = 0,
     reference: str = "ppo",
     curves: bool = True,
+    max_step: float | None = None,
 ) -> tuple[dict, list[FinalScore]]:
     """Everything the CLI writes, as a JSON-ready dict plus the per-member scores."""
-    members = load_runs(run_dirs)
+    members = load_runs(run_dirs, max_step)
     scores, notes = final_scores(members, metric, last_k)
     if not scores:
         raise RunDirError(f"no member of the given runs has a finite value of {metric!r}")
@@ -691,6 +721,7 @@ def analyse(
     normalise(scores, table)
     result = {
         "settings": {"metric": metric, "last_k": last_k, "reps": reps, "seed": seed, "reference": reference,
+                     "max_step": max_step,
                      "ci": f"{CI_SIZE:.0%} percentile, stratified bootstrap over seeds within tasks",
                      "run_dirs": [str(d) for d in run_dirs]},
         "references": {env: {"ret": r.ret, "cost": r.cost, "source": r.source} for env, r in table.items()},
@@ -743,7 +774,25 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--reference", choices=("ppo", "runs"), default="ppo",
                         help="ppo: SG unconstrained-PPO scores; runs: the beta=0 members given")
     parser.add_argument("--no-curves", action="store_true", help="skip the IQM-over-steps curves")
+    add_max_step(parser)
     return parser.parse_args(argv)
+
+
+def add_max_step(parser: argparse.ArgumentParser) -> None:
+    """The --max-step flag, shared with opac2_jax.plot."""
+    parser.add_argument("--max-step", type=int, default=None,
+                        help="ignore records past this env step (compare runs at an equal budget)")
+
+
+def check_args(args: argparse.Namespace, prog: str = PROG) -> int | None:
+    """The checks both CLIs make before reading anything: an exit status, or None when all is well."""
+    if args.last_k < 1 or args.reps < 1:
+        return fail("--last-k and --reps must be at least 1", prog)
+    if args.max_step is not None and args.max_step < 1:
+        return fail("--max-step must be at least 1", prog)
+    if args.out.exists() and not args.out.is_dir():
+        return fail(f"{args.out}: --out exists and is not a directory", prog)
+    return None
 
 
 def fail(message: str, prog: str = PROG) -> int:
@@ -755,13 +804,11 @@ def fail(message: str, prog: str = PROG) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: 0 on success, 2 on unreadable input."""
     args = parse_args(argv)
-    if args.last_k < 1 or args.reps < 1:
-        return fail("--last-k and --reps must be at least 1")
-    if args.out.exists() and not args.out.is_dir():
-        return fail(f"{args.out}: --out exists and is not a directory")
+    if (status := check_args(args)) is not None:
+        return status
     try:
         result, scores = analyse(args.run_dirs, args.metric, args.last_k, args.reps, args.seed,
-                                 args.reference, curves=not args.no_curves)
+                                 args.reference, curves=not args.no_curves, max_step=args.max_step)
     except RunDirError as err:
         return fail(str(err))
     for note in result["notes"]:

@@ -322,18 +322,18 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--reps", type=int, default=analysis.DEFAULT_REPS)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--reference", choices=("ppo", "runs"), default="ppo")
+    analysis.add_max_step(parser)
     return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: 0 on success, 2 on unreadable input."""
     args = parse_args(argv)
-    if args.last_k < 1 or args.reps < 1:
-        return analysis.fail("--last-k and --reps must be at least 1", PROG)
-    if args.out.exists() and not args.out.is_dir():
-        return analysis.fail(f"{args.out}: --out exists and is not a directory", PROG)
+    if (status := analysis.check_args(args, PROG)) is not None:
+        return status
     try:
-        result, scores = analysis.analyse(args.run_dirs, args.metric, args.last_k, args.reps, args.seed, args.reference)
+        result, scores = analysis.analyse(args.run_dirs, args.metric, args.last_k, args.reps, args.seed,
+                                          args.reference, max_step=args.max_step)
     except analysis.RunDirError as err:
         return analysis.fail(str(err), PROG)
     members = [s.member for s in scores]

@@ -199,6 +199,30 @@ def test_training_metric_and_duplicate_dirs(suite: list[Path]) -> None:
     assert (sac["incentive_mean"], sac["reward_mean"], sac["cost_mean"]) == pytest.approx((6.5, 5.5, 5.0))
 
 
+def test_value_diagnostics_in_per_env_rows(suite: list[Path]) -> None:
+    # synthetic law: q_error = -bias * t / 10 + seed, td_val_var = (1 + seed) * 10^(-t/5) (NaN for bias 0)
+    result, _ = analysis.analyse(suite, last_k=3, reps=20, curves=False)
+    opac2 = _row(result["per_env"], "PointGoal2", "opac2")
+    assert opac2["q_error_mean"] == pytest.approx(np.mean([-10 * t / 10 + s for t in (4, 5, 6) for s in (0, 1, 2)]))
+    want = [np.mean([(1 + s) * 10 ** (-t / 5) for t in (4, 5, 6)]) for s in (0, 1, 2)]
+    assert opac2["td_val_var_mean"] == pytest.approx(np.mean(want))
+    assert math.isnan(_row(result["per_env"], "PointGoal2", "sac")["td_val_var_mean"])
+    assert "Value diagnostics" in analysis.per_env_markdown(result["per_env"], "eval/reward", 3)
+
+
+def test_max_step_compares_at_an_equal_budget(suite: list[Path], tmp_path: Path) -> None:
+    # 6 evals at steps 1000..6000; capped at 4000 the last 3 are t = 2..4, so the law at t = 3.
+    result, _ = analysis.analyse(suite, last_k=3, reps=20, curves=False, max_step=4000)
+    opac2 = _row(result["per_env"], "PointGoal2", "opac2")
+    assert opac2["incentive_mean"] == pytest.approx(14.0)  # bias 10 + mean seed 1 + t 3
+    assert opac2["min_step"] == 4000.0
+    assert result["settings"]["max_step"] == 4000
+    members = analysis.load_runs(suite, max_step=2500)
+    assert all(analysis.series(m, "eval/reward")[0].tolist() == [1000.0, 2000.0] for m in members)
+    assert analysis.main([str(suite[0]), "--out", str(tmp_path / "o"), "--max-step", "0"]) == 2
+    assert not (tmp_path / "o").exists()
+
+
 def test_csv_logs_read_like_jsonl(tmp_path: Path) -> None:
     from_jsonl, _ = analysis.analyse(make_suite(tmp_path / "a"), last_k=3, reps=20, curves=False)
     from_csv, _ = analysis.analyse(make_suite(tmp_path / "b", fmt="csv"), last_k=3, reps=20, curves=False)
