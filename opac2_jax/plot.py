@@ -138,6 +138,11 @@ def save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+def _marker(steps: np.ndarray) -> str | None:
+    """Points are marked on short series, so a run stopped after one or two evals still shows."""
+    return "o" if steps.size <= 3 else None
+
+
 def draw_curves(ax: plt.Axes, cells: dict[str, list[analysis.Member]], key: str, colors: dict) -> list[str]:
     """Mean ± std lines of one key per algorithm in one panel; returns the algorithms drawn."""
     drawn = []
@@ -145,8 +150,10 @@ def draw_curves(ax: plt.Axes, cells: dict[str, list[analysis.Member]], key: str,
         steps, mu, sd = mean_std_curve(members, key)
         if not steps.size:
             continue
-        ax.plot(steps, mu, color=colors[group], lw=1.6)
+        ax.plot(steps, mu, color=colors[group], lw=1.6, marker=_marker(steps))
         ax.fill_between(steps, mu - sd, mu + sd, color=colors[group], alpha=0.2, lw=0)
+        if steps.size == 1:  # a band needs two points: show the spread as an error bar instead
+            ax.errorbar(steps, mu, yerr=sd, color=colors[group], capsize=3, lw=1.2)
         drawn.append(group)
     return drawn
 
@@ -253,7 +260,7 @@ def iqm_curve_figure(result: dict, colors: dict, path: Path, notes: list[str]) -
                 continue
             steps = np.asarray(curve["steps"], dtype=float)
             cols = [np.asarray(curve[name][k], dtype=float) for k in ("iqm", "low", "high")]
-            ax.plot(steps, cols[0], color=colors[group], lw=1.6)
+            ax.plot(steps, cols[0], color=colors[group], lw=1.6, marker=_marker(steps))
             ax.fill_between(steps, cols[1], cols[2], color=colors[group], alpha=0.2, lw=0)
         style_panel(ax, f"IQM normalised {name}", f"normalised {name}", False, False)
     add_legend(fig, colors, list(curves))

@@ -271,15 +271,16 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         writer.trim(resumed_from)
 
     t_compile = time.time()
-    chunk = trainer.chunk.lower(state).compile()
+    eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
+    eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
+    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, with_eval=cfg.eval_every > 0)
     compile_s = time.time() - t_compile
-    print(f"[opac2-jax] chunk compiled in {compile_s:.1f} s ({iters} iterations × {cfg.num_envs} envs × "
-          f"{len(members)} members)", flush=True)
+    print(f"[opac2-jax] chunk{' and evaluation' if cfg.eval_every else ''} compiled in {compile_s:.1f} s "
+          f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
 
     stopper = _Stop()
     steps_per_chunk = iters * cfg.num_envs
     step = int(state.step)
-    eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
     next_eval = _next_multiple(step, cfg.eval_every)
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
@@ -307,7 +308,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
             if cfg.eval_every and step >= next_eval:
                 te = time.time()
                 eval_keys = np.asarray(jax.random.split(jax.random.fold_in(eval_key, step), len(members)))
-                ev = dist.gather(evaluator.evaluate(state.members.train, state.members.val_buffer, eval_keys))
+                ev = dist.gather(evaluate(state.members.train, state.members.val_buffer, eval_keys))
                 ev["time"] = np.full(len(members), time.time() - t0)
                 eval_s += time.time() - te
                 final_eval = dist.rows(ev, range(len(members)))
@@ -367,6 +368,21 @@ def _versions() -> dict[str, str]:
         except md.PackageNotFoundError:
             pass
     return out
+
+
+def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, with_eval: bool):
+    """Compile the training chunk and the evaluation side by side, before the first chunk runs.
+
+    XLA compiles outside the GIL, so two threads overlap the two compiles (on the GPU runs of
+    results/README.md the evaluation alone took over a minute to compile, inside the first eval).
+    Returns (chunk, evaluate); evaluate is None when evaluation is off."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        chunk = pool.submit(lambda: trainer.chunk.lower(state).compile())
+        evaluate = pool.submit(lambda: evaluator.evaluate.lower(
+            state.members.train, state.members.val_buffer, eval_keys).compile()) if with_eval else None
+        return chunk.result(), (evaluate.result() if evaluate is not None else None)
 
 
 # ---------------------------------------------------------------------------------- console output
