@@ -9,8 +9,8 @@ It then scores the mean-action policy against the toy task's scripted optimum.
 
     python -m opac2_jax.num_envs_study --out opac2_jax/num_envs_study.json
 
-The toy task's hyperparameters are those of tests/algos/test_learning.py (lr 1e-3, γ 0.95, α₀ 0.1,
-2×64 networks), because the paper's do not learn the toy task in a CPU budget. The question is only
+The toy task's hyperparameters are those of the learning tests (`toy_env.toy_hparams`: lr 1e-3,
+γ 0.95, α₀ 0.1; 2×64 networks), because the paper's do not learn the toy task in a CPU budget. The question is only
 whether `num_envs` matters at a fixed budget.
 """
 
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import pathlib
 import sys
 import time
@@ -30,17 +29,11 @@ import numpy as np
 
 from opac2_jax.algos import _testing
 from opac2_jax.loop import LoopSpec, Trainer, algo_module
-from opac2_jax.toy_env import ToyPointGoal
+from opac2_jax.toy_env import TOY_BETA as BETA, ToyPointGoal, toy_hparams
 
-BETA = 0.1
-
-
-def toy_hparams(algo, members: int):
-    """The learning tests' toy hyperparameters, broadcast over `members`."""
-    base = dict(lr=1e-3, beta=BETA, gamma=0.95)
-    if "init_log_alpha" in algo.HParams.__dataclass_fields__:
-        base["init_log_alpha"] = math.log(0.1)
-    return jax.tree.map(lambda x: jnp.full((members,), x, jnp.float32), algo.HParams(**base))
+def toy_hparams_for(algo, members: int):
+    """The toy task's fast hyperparameters (opac2_jax.toy_env.toy_hparams), broadcast over `members`."""
+    return jax.tree.map(lambda x: jnp.full((members,), x, jnp.float32), toy_hparams(algo))
 
 
 def run_one(algo_name: str, num_envs: int, steps: int, random_steps: int, seeds: int, batch_size: int) -> dict:
@@ -55,7 +48,7 @@ def run_one(algo_name: str, num_envs: int, steps: int, random_steps: int, seeds:
                     val_buffer_size=1, val_every=0, initial_steps=random_steps, update_after=random_steps,
                     chunk_iterations=total // num_envs)
     trainer = Trainer(env, algo, algo.Config(hidden=(64, 64)), spec)
-    state = trainer.init(jax.random.split(jax.random.PRNGKey(0), seeds), toy_hparams(algo, seeds))
+    state = trainer.init(jax.random.split(jax.random.PRNGKey(0), seeds), toy_hparams_for(algo, seeds))
     t = time.perf_counter()
     state, metrics = trainer.chunk(state)
     jax.block_until_ready(state)
@@ -67,7 +60,7 @@ def run_one(algo_name: str, num_envs: int, steps: int, random_steps: int, seeds:
 
     rewards = np.asarray(jax.jit(jax.vmap(score))(state.members.train))
     return {"algo": algo_name, "num_envs": num_envs, "steps": steps, "updates": int(np.asarray(metrics["updates"])[0]),
-            "rewards": rewards.tolist(), "mean": float(rewards.mean()), "std": float(rewards.std(ddof=1)) if seeds > 1 else 0.0,
+            "rewards": rewards.tolist(), "mean": float(rewards.mean()), "std": float(rewards.std(ddof=1)) if seeds > 1 else None,
             "seconds_with_compile": seconds}
 
 
@@ -77,7 +70,8 @@ def markdown(rows: Sequence[dict], scripted: float, still: float) -> str:
              "|---|---|---|---|---|"]
     for r in rows:
         share = (r["mean"] - still) / (scripted - still)
-        lines.append(f"| {r['algo']} | {r['num_envs']} | {r['updates']:,} | {r['mean']:.2f} ± {r['std']:.2f} | {share:.3f} |")
+        spread = f" ± {r['std']:.2f}" if r["std"] is not None else ""
+        lines.append(f"| {r['algo']} | {r['num_envs']} | {r['updates']:,} | {r['mean']:.2f}{spread} | {share:.3f} |")
     return "\n".join(lines) + f"\n\nScripted optimum {scripted:.2f}; standing still {still:.2f}.\n"
 
 

@@ -270,18 +270,22 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     if resumed_from is not None:
         writer.trim(resumed_from)
 
-    t_compile = time.time()
-    eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
-    eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
-    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, with_eval=cfg.eval_every > 0)
-    compile_s = time.time() - t_compile
-    print(f"[opac2-jax] chunk{' and evaluation' if cfg.eval_every else ''} compiled in {compile_s:.1f} s "
-          f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
-
-    stopper = _Stop()
     steps_per_chunk = iters * cfg.num_envs
     step = int(state.step)
     next_eval = _next_multiple(step, cfg.eval_every)
+    # The run ends at the first chunk end at or past total_steps; evaluate only if one falls before.
+    last_step = step + max(0, math.ceil((cfg.total_steps - step) / steps_per_chunk)) * steps_per_chunk
+    will_eval = next_eval <= last_step
+
+    t_compile = time.time()
+    eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
+    eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
+    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, with_eval=will_eval)
+    compile_s = time.time() - t_compile
+    print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
+          f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
+
+    stopper = _Stop()
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
     eval_s = 0.0

@@ -17,7 +17,8 @@ within β of the optimum. It is the yardstick of the learning tests.
 
 from __future__ import annotations
 
-from typing import Mapping
+import math
+from typing import Any, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -86,3 +87,17 @@ class ToyPointGoal(Env):
     def scripted_action(self, obs: jax.Array) -> jax.Array:
         """Full speed toward the goal, landing exactly on it: the yardstick policy."""
         return jnp.clip(obs[..., 1:2] / self.max_speed, -1.0, 1.0)
+
+
+# The hyperparameters that learn this task in a CPU budget (the learning tests and
+# opac2_jax.num_envs_study). The paper's (lr 1e-4, γ 0.99) need far more updates; α starts at 0.1
+# because with α = 1 the entropy term dominates these ~1-per-step rewards for too long.
+TOY_BETA = 0.1
+
+
+def toy_hparams(algo: Any) -> Any:
+    """`algo.HParams` at the toy task's fast settings: lr 1e-3, γ 0.95, β 0.1 and α₀ 0.1 where α exists."""
+    base = dict(lr=1e-3, beta=TOY_BETA, gamma=0.95)
+    if "init_log_alpha" in algo.HParams.__dataclass_fields__:
+        base["init_log_alpha"] = math.log(0.1)
+    return algo.HParams(**base)

@@ -1,12 +1,12 @@
 #!/usr/bin/env bash
-# The GPU measurements of issues 3 and 8 in one device call, in priority order, each part capped so
-# a slow one cannot take the others' time. JSONs and logs go to $OUT (copy them into the repo after).
+# The GPU measurements of issues 3 and 8, in parts run in the order given, each capped so a slow one
+# cannot take the others' time. JSONs and logs go to $OUT (copy them into the repo after).
 #   usage: bash results/bench_gpu.sh [part...]   parts: trainer goal2 rest stability-car stability-doggo fidelity
-#   (default: trainer goal2 rest). A device call runs at most 600 s, so give one call parts that fit.
+#   (default: goal2 rest, which fit one call). A device call runs at most 600 s: give it parts that fit.
 set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-PARTS=${*:-trainer goal2 rest}
+PARTS=${*:-goal2 rest}
 STAB="python3 -m envs_mjx.fidelity_robots --stability --batch 64 --stab-steps 10000 --chunk 500 --budget-s 170"
 for part in $PARTS; do
   case $part in
