@@ -13,7 +13,7 @@ Writes PNGs under ``--out`` only (``plot_notes.txt`` lists what was skipped and 
   (Fig. 2); ``iqm_curve.png``: the same IQMs over training steps, where the steps align;
 * ``diag_q_error.png``, ``diag_q_error_norm.png``, ``diag_td_val_var.png``: per-env diagnostic curves
   (Figs. 1 and 4; ``diag/td_val_var`` is the mean δ² over held-out transitions, the paper's "validation
-  TD-error variance"), and ``diagnostics_<env>.png``: reward, Q error and TD variance of one env side by side
+  TD-error variance"), and ``diagnostics_<env>.png``: reward, Q error (return units) and TD variance of one env side by side
   (the layout of Fig. 1).
 
 Statistics come from ``opac2_jax.analysis`` (same flags, same meaning). A panel without finite data
@@ -271,12 +271,15 @@ def iqm_curve_figure(result: dict, colors: dict, path: Path, notes: list[str]) -
 def env_diagnostics_figure(
     members: Sequence[analysis.Member], env: str, reward_key: str, colors: dict, path: Path, notes: list[str]
 ) -> Path | None:
-    """Fig. 1 layout for one env: reward, normalised Q error and validation TD variance side by side."""
+    """Fig. 1 layout for one env: reward, Q error and validation TD variance side by side.
+
+    The Q error is in return units here: its normalised form divides by mean |MC return|, which
+    nears 0 for a policy that does nothing (SAC and TD3 on PointGoal2), and then swamps the panel."""
     cells = {g: m for (g, e), m in by_group_env(members).items() if e == env}
     panels = ((reward_key, "Reward r = i − βc", "episode reward", False, False),) + tuple(
         (key, title, ylabel, log_y, zero)
         for stem, key, title, ylabel, log_y, zero in DIAG_FIGS
-        if stem != "diag_q_error"
+        if stem != "diag_q_error_norm"
     )
     fig, axes = plt.subplots(1, len(panels), figsize=(4.3 * len(panels), 3.6), layout="constrained")
     drawn_any: list[str] = []
