@@ -105,10 +105,10 @@ def main() -> None:
                 print(f"    num_envs={n:6d} {r['agent_steps_per_s']:10.0f} agent-steps/s "
                       f"{r['ms_per_agent_step']:8.2f} ms/step compile {r['compile_s']:.1f}s "
                       f"x{r['ratio_vs_c_original']:.2f} vs C original finite={r['finite']}", flush=True)
+                if args.out:  # after every size, so a run cut off by its time limit keeps what it measured
+                    with open(args.out, "w") as f:
+                        json.dump({**results, "runs": results["runs"] + [run]}, f, indent=1)
             results["runs"].append(run)
-            if args.out:  # written after every run, so a cut-off run keeps what it measured
-                with open(args.out, "w") as f:
-                    json.dump(results, f, indent=1)
     print(f"\n{results['device']} ({results['device_kind']}), {args.steps} agent steps per call")
     print(f"{'env':14s} {'preset':8s} {'envs':>6s} {'agent-steps/s':>14s} {'ms/step':>9s} {'compile s':>9s} "
           f"{'vs C orig':>9s}")

@@ -236,7 +236,12 @@ def compare(robot: str, n: int, steps: int, seed: int, with_mjx: bool = True) ->
             "seed": seed, "results": summarise(runs, kinds, steps), "seconds": timing}
 
 
-def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float) -> dict:
+def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float,
+              on_chunk=None) -> dict:
+    """Random actions on `batch` envs for `steps` agent steps: non-finite states, robot heights, speeds.
+
+    `on_chunk(summary)` gets the running summary after every chunk, so a run cut short by its
+    device call still leaves what it measured (the Car and Doggo take ~0.1 s per step on a GPU)."""
     env = envs_mjx.make(name)
     body = env._robot_body
     floor = scene.geom_ids(env.mj_model, [scene.FLOOR])[0]
@@ -273,11 +278,14 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
         zmin, zmax = min(zmin, float(np.nanmin(z))), max(zmax, float(np.nanmax(z)))
         gmin, vmax = min(gmin, float(np.nanmin(gz))), max(vmax, float(np.nanmax(v)))
         done += chunk
-    return {"env": name, "physics": env.physics.label(), "batch": batch, "steps_done": done,
-            "steps_asked": steps, "nonfinite_env_steps": bad, "robot_z_min": round(zmin, 4),
-            "robot_z_max": round(zmax, 4), "lowest_robot_geom_centre_z": round(gmin, 4),
-            "max_abs_qvel": round(vmax, 2), "first_chunk_s_incl_compile": compile_s,
-            "seconds": round(time.time() - t0, 1)}
+        summary = {"env": name, "physics": env.physics.label(), "batch": batch, "steps_done": done,
+                   "steps_asked": steps, "nonfinite_env_steps": bad, "robot_z_min": round(zmin, 4),
+                   "robot_z_max": round(zmax, 4), "lowest_robot_geom_centre_z": round(gmin, 4),
+                   "max_abs_qvel": round(vmax, 2), "first_chunk_s_incl_compile": compile_s,
+                   "seconds": round(time.time() - t0, 1), "device": str(jax.devices()[0])}
+        if on_chunk is not None:
+            on_chunk(summary)
+    return summary
 
 
 def main():
@@ -297,14 +305,15 @@ def main():
     args = p.parse_args()
     out = []
     if args.stability:
+        def save(partial):  # after every chunk: a long run that is cut short keeps what it did
+            if args.out:
+                with open(args.out, "w") as f:
+                    json.dump(out + [partial], f, indent=1)
+
         for name in args.envs:
-            r = stability(name, args.batch, args.stab_steps, args.chunk, args.seed,
-                          args.budget_s)
+            r = stability(name, args.batch, args.stab_steps, args.chunk, args.seed, args.budget_s, save)
             print(json.dumps(r), flush=True)
             out.append(r)
-            if args.out:  # after every env: a long run that is cut short keeps what it finished
-                with open(args.out, "w") as f:
-                    json.dump(out, f, indent=1)
     else:
         for robot in args.robots:
             r = compare(robot, args.layouts, args.steps, args.seed, not args.no_mjx)

@@ -20,7 +20,7 @@ from typing import Any
 import mujoco
 
 # Solver settings used where neither the options nor the robot (`Robot.solver`) give one.
-SOLVER_DEFAULTS = {"iterations": 2, "ls_iterations": 4, "condim": 3}
+SOLVER_DEFAULTS = {"iterations": 2, "ls_iterations": 4, "condim": 3, "max_geom_pairs": -1}
 FAST_MIN_TIMESTEP = 0.005  # the "fast" preset's smallest timestep (s)
 PRESETS = ("default", "fast", "faithful")
 
@@ -45,7 +45,10 @@ class Physics:
     condim: int | None = None  # condim of the kept contact pairs (SG: 6)
     prune: bool = True  # explicit contact pairs only (SG: False)
     vase_vase: bool = False  # keep vase-vase pairs when pruning (SG has them)
-    max_geom_pairs: int = -1  # MJX broadphase cull per collision group; -1 off
+    # MJX broadphase cull: each collision group keeps its k nearest pairs by bounding-sphere distance.
+    # Exact while no group has more than k overlapping bounding spheres (FIDELITY.md). None: the
+    # robot's default (`Robot.solver`); -1 off.
+    max_geom_pairs: int | None = None
     eulerdamp: bool = True  # MuJoCo default: implicit joint damping in Euler
     fast: bool = False  # resolve None timestep/substeps to the fast split instead of the original
 
@@ -55,7 +58,7 @@ class Physics:
 
         With no arguments the split is the robot's original one (resolved by the env)."""
         return Physics(timestep=robot_timestep, substeps=substeps, solver="newton", iterations=100,
-                       ls_iterations=50, condim=6, prune=False, vase_vase=True)
+                       ls_iterations=50, condim=6, prune=False, vase_vase=True, max_geom_pairs=-1)
 
     @staticmethod
     def preset(name: str = "default") -> "Physics":
@@ -78,7 +81,7 @@ class Physics:
     def resolve(self, robot) -> "Physics":
         """Fills `timestep`/`substeps` left at None from the robot (a `robots.base.Robot`).
 
-        Also fills iterations / ls_iterations / condim left at None from `robot.solver` (per-robot
+        Also fills iterations / ls_iterations / condim / max_geom_pairs left at None from `robot.solver` (per-robot
         defaults, e.g. the Car's), else SOLVER_DEFAULTS. Original split by default; with `fast`, the largest timestep >= FAST_MIN_TIMESTEP (or the
         original one if larger) that divides the control period. Given values are kept; if only one
         is given, the other is derived from the control period."""
@@ -102,11 +105,12 @@ class Physics:
     def label(self) -> str:
         split = f"{self.timestep:g}x{self.substeps}" if self.resolved else ("fast split" if self.fast else "original split")
         cont = f"pruned condim {self.condim}" if self.prune else "all contacts condim 6"
-        return f"{split} {self.solver} {self.iterations}/{self.ls_iterations} {self.integrator} {cont}"
+        cull = f" cull {self.max_geom_pairs}" if (self.max_geom_pairs or 0) > 0 else ""
+        return f"{split} {self.solver} {self.iterations}/{self.ls_iterations} {self.integrator} {cont}{cull}"
 
     def apply(self, spec: mujoco.MjSpec) -> None:
         """Write the solver options into an MjSpec (the split must be resolved)."""
-        if not self.resolved or None in (self.iterations, self.ls_iterations, self.condim):
+        if not self.resolved or None in (self.iterations, self.ls_iterations, self.condim, self.max_geom_pairs):
             raise ValueError("Physics split or solver settings unresolved: call physics.resolve(robot) first")
         opt = spec.option
         opt.timestep = self.timestep

@@ -1,35 +1,60 @@
 #!/usr/bin/env bash
 # The GPU measurements of issues 3 and 8, in parts run in the order given, each capped so a slow one
 # cannot take the others' time. JSONs and logs go to $OUT (copy them into the repo after).
-#   usage: bash results/bench_gpu.sh [part...]   parts: trainer goal2 rest stability-car stability-doggo fidelity
-#   (default: goal2 rest, which fit one call). A device call runs at most 600 s: give it parts that fit.
+#   usage: bash results/bench_gpu.sh [part...]
+#   parts: trainer goal2 rest stability-start stability-wait fidelity (default: goal2; goal2
+#   takes up to 540 s and rest up to 300 s, so give each its own call).
+#   A device call runs at most 600 s: give it parts that fit. The stability run outlasts a call (the
+#   Car and Doggo take ~0.1 s per agent step at 64-80 envs on an H200, so 10,000 steps take ~17 min
+#   per env): stability-start detaches one process per env (STAB_ENVS, default all six), each
+#   writing its JSON after every chunk; stability-wait (WAIT_S seconds, default 540) packs them
+#   into $OUT/stability.tgz, finished or not. Later calls on the same warm machine repeat the wait.
 set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-PARTS=${*:-goal2 rest}
-STAB="python3 -m envs_mjx.fidelity_robots --stability --batch 64 --stab-steps 10000 --chunk 500 --budget-s 170"
+PARTS=${*:-goal2}
+STAB_ENVS=${STAB_ENVS:-CarGoal2 CarButton2 CarPush2 DoggoGoal2 DoggoButton2 DoggoPush2}
+STAB_DIR=runs/stability
 for part in $PARTS; do
   case $part in
     trainer)  # issue 8: the sharded path on one device vs the plain one (64 envs x 5 members)
       timeout 330 python3 -m opac2_jax.benchmark --gpu --update-members 1 --updates 100 --num-envs 64 \
         --members 5 --iterations 50 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
       echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;
-    goal2)  # issue 3: the Car and Doggo throughput targets
-      timeout 300 python3 -m envs_mjx.benchmark --envs CarGoal2,DoggoGoal2 --sizes 80,8192 --steps 20 \
-        --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_car_doggo.json" > "$OUT/goal2.log" 2>&1
-      echo "goal2 rc $?"; tail -n 10 "$OUT/goal2.log" ;;
+    goal2)  # issue 3: the Car and Doggo throughput targets, one capped process per env (JSON after every size)
+      for e in CarGoal2 DoggoGoal2; do
+        timeout 270 python3 -m envs_mjx.benchmark --envs $e --sizes 80,1280,8192 --steps 10 \
+          --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_$e.json" > "$OUT/goal2_$e.log" 2>&1
+        echo "goal2 $e rc $?"; grep "num_envs=" "$OUT/goal2_$e.log"
+      done ;;
     rest)  # issue 3: the other six envs at the 80-env latency point
       timeout 300 python3 -m envs_mjx.benchmark --envs PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2 \
         --sizes 80 --steps 20 --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_rest.json" > "$OUT/rest.log" 2>&1
       echo "rest rc $?"; tail -n 10 "$OUT/rest.log" ;;
-    stability-car|stability-doggo)  # issue 3: 64 envs x 10,000 random-action steps, 3 envs per part
-      robot=${part#stability-}; robot=${robot^}
-      timeout 560 $STAB --envs ${robot}Goal2 ${robot}Button2 ${robot}Push2 --out "$OUT/$part.json" > "$OUT/$part.log" 2>&1
-      echo "$part rc $?"; tail -n 6 "$OUT/$part.log" ;;
+    stability-start)  # issue 3: 64 envs x 10,000 random-action steps per env, one detached process each
+      mkdir -p "$STAB_DIR"
+      for e in $STAB_ENVS; do
+        setsid bash -c "XLA_PYTHON_CLIENT_MEM_FRACTION=0.12 python3 -m envs_mjx.fidelity_robots --stability \
+          --envs $e --batch 64 --stab-steps 10000 --chunk 250 --budget-s 100000 --out $STAB_DIR/$e.json \
+          > $STAB_DIR/$e.log 2>&1; echo \"exit \$?\" >> $STAB_DIR/$e.log" < /dev/null > /dev/null 2>&1 &
+      done
+      echo "stability started: $STAB_ENVS" ;;
+    stability-wait)  # issue 3: wait for the detached stability runs, then pack their JSONs and logs
+      end=$(( $(date +%s) + ${WAIT_S:-540} ))
+      while [ "$(date +%s)" -lt "$end" ]; do
+        left=0
+        for e in $STAB_ENVS; do grep -q "^exit " "$STAB_DIR/$e.log" 2>/dev/null || left=$((left + 1)); done
+        [ "$left" -eq 0 ] && break
+        sleep 15
+      done
+      for e in $STAB_ENVS; do
+        printf '%s: ' "$e"; python3 -c "import json,sys; r=json.load(open(sys.argv[1]))[-1]; print(r['steps_done'], 'steps,', r['nonfinite_env_steps'], 'non-finite, z', r['robot_z_min'], r['robot_z_max'], r['seconds'], 's')" "$STAB_DIR/$e.json" 2>/dev/null || tail -n 2 "$STAB_DIR/$e.log"
+      done
+      tar czf "$OUT/stability.tgz" -C runs stability ;;
     fidelity)  # issue 3: the MJX rows of the substitution table (C rows are in FIDELITY.md already)
       timeout 560 python3 -m envs_mjx.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1
       echo "fidelity rc $?"; tail -n 10 "$OUT/fidelity.log" ;;
-    *) echo "unknown part $part (parts: trainer goal2 rest stability-car stability-doggo fidelity)" >&2; exit 2 ;;
+    *) echo "unknown part $part (parts: trainer goal2 rest stability-start stability-wait fidelity)" >&2; exit 2 ;;
   esac
 done

@@ -32,7 +32,8 @@ class Robot:
     floor_geoms: tuple[str, ...] = ()
     proxies: tuple[tuple[str, str], ...] = ()
     # Per-robot solver defaults that `Physics.resolve` uses for fields left at None, as (field, value)
-    # pairs of iterations / ls_iterations / condim; () = physics.SOLVER_DEFAULTS (Newton 2/4, condim 3).
+    # pairs of iterations / ls_iterations / condim / max_geom_pairs; () = physics.SOLVER_DEFAULTS
+    # (Newton 2/4, condim 3, no broadphase cull).
     solver: tuple[tuple[str, int], ...] = ()
 
     @property

@@ -189,6 +189,27 @@ def test_solver_default_is_per_robot():
     assert (doggo.opt.iterations, doggo.opt.ls_iterations, set(doggo.pair_dim.tolist())) == (8, 8, {6})
 
 
+@pytest.mark.parametrize("name", ["CarPush2", "DoggoPush2"])  # the scenes with the most overlapping pairs
+def test_broadphase_cull_keeps_every_possible_contact(name):
+    """The MJX cull (max_geom_pairs) keeps k pairs per collision group: it must cover every pair whose
+    bounding spheres overlap on random-action rollouts (MuJoCo C, no MJX compile), cut the
+    constraint rows, and be off for the Point and in the faithful preset."""
+    from mujoco import mjx
+
+    from envs_mjx.cull_check import c_overlaps
+
+    env = env_of(name)
+    k = env.physics.max_geom_pairs
+    groups = c_overlaps(name, layouts=1, steps=150)
+    assert k > 0 and max(g["pairs"] for g in groups.values()) > k  # it does cull something
+    assert max(g["max_overlapping"] for g in groups.values()) <= k, groups
+    assert max(g["max_overlapping"] for g in groups.values()) > 0  # the rollout did bring pairs together
+    rows = lambda m: mjx.make_data(m)._impl.efc_J.shape[0]
+    assert rows(env.mj_model) < 0.7 * rows(envs_mjx.make(name, max_geom_pairs=-1).mj_model)
+    assert envs_mjx.make("PointGoal2").physics.max_geom_pairs == -1
+    assert envs_mjx.Physics.faithful().max_geom_pairs == -1
+
+
 @pytest.mark.parametrize("name", STABILITY_ENVS)
 def test_random_actions_stay_finite(name):
     """Short stability check (BATCH envs x 100 steps; Goal2 only by default, since the robot dynamics

@@ -1,0 +1,134 @@
+"""Is the Car/Doggo broadphase cull (`Physics.max_geom_pairs`) exact, and what does it save?
+
+    python -m envs_mjx.cull_check [--envs CarGoal2,...] [--c-layouts 6] [--c-steps 500]
+                                  [--mjx-layouts 8] [--mjx-steps 100] [--out cull.json]
+
+MJX computes every candidate pair of a collision group at every substep and gives each a slot in
+the constraint Jacobian; with `max_geom_pairs = k` it keeps the k pairs of each group whose
+bounding spheres are nearest. That changes nothing while no group has more than k pairs with
+overlapping bounding spheres (a pair whose spheres are apart cannot touch). Two measurements:
+- MuJoCo C, the env's own model, random actions: the most overlapping pairs of any group at any
+  substep, against k (C itself ignores the setting);
+- MJX, the same layouts and actions with the cull and without it: trajectory differences,
+  constraint rows, and the rollout time on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import mujoco
+import numpy as np
+from mujoco import mjx
+from mujoco.mjx._src import collision_driver
+
+import envs_mjx
+from envs_mjx.fidelity import CSim, mjx_rollout
+
+_PLANE_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD)}  # never culled by MJX
+
+
+def culled_groups(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """MJX's collision groups that the cull applies to: name -> (pairs, 2) geom ids."""
+    out = {}
+    for key, pairs in collision_driver._geom_groups(model).items():
+        if set(int(t) for t in key.types) & _PLANE_TYPES:
+            continue
+        name = "-".join(mujoco.mjtGeom(int(t)).name.removeprefix("mjGEOM_").lower() for t in key.types)
+        out[f"{name} condim {key.condim}"] = np.asarray(pairs)[:, :2]
+    return out
+
+
+def c_overlaps(name: str, layouts: int, steps: int) -> dict[str, dict]:
+    """Per culled group: its pair count and the most pairs with overlapping bounding spheres (MuJoCo C)."""
+    env = envs_mjx.make(name)
+    sim = CSim(env, env.physics)
+    m, d = sim.model, sim.data
+    groups = culled_groups(m)
+    worst = dict.fromkeys(groups, 0)
+    for layout in range(layouts):
+        sim.reset(env.sample_layout(jax.random.key(100 + layout)))
+        rng = np.random.default_rng(layout)
+        for t in range(steps):
+            if t % 10 == 0:  # piecewise-constant random actions
+                action = rng.uniform(-1, 1, env.action_size)
+            d.ctrl[:] = action
+            for _ in range(sim.physics.substeps):
+                mujoco.mj_step(m, d)
+                for g, pairs in groups.items():
+                    a, b = pairs[:, 0], pairs[:, 1]
+                    gap = np.linalg.norm(d.geom_xpos[b] - d.geom_xpos[a], axis=1) - m.geom_rbound[a] - m.geom_rbound[b]
+                    margin = m.geom_margin[a] + m.geom_margin[b]
+                    worst[g] = max(worst[g], int(np.sum(gap <= margin)))
+            mujoco.mj_forward(m, d)
+    return {g: {"pairs": int(len(p)), "max_overlapping": worst[g]} for g, p in groups.items()}
+
+
+def mjx_compare(name: str, layouts: int, steps: int) -> dict:
+    """The same layouts and actions with the env's default cull and with none."""
+    culled, full = envs_mjx.make(name), envs_mjx.make(name, max_geom_pairs=-1)
+    keys = jax.random.split(jax.random.key(7), layouts)
+    lays = jax.vmap(culled.sample_layout)(keys)
+    rng = np.random.default_rng(7)
+    acts = np.repeat(rng.uniform(-1, 1, (layouts, steps // 10 + 1, culled.action_size)), 10, axis=1)[:, :steps]
+    acts = acts.astype(np.float32)
+    out, runs = {}, {}
+    for label, env in (("culled", culled), ("full", full)):
+        t0 = time.perf_counter()
+        mjx_rollout(env, lays, acts)  # compile + first run
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        runs[label] = mjx_rollout(env, lays, acts)
+        run_s = time.perf_counter() - t0
+        out[label] = {"physics": env.physics.label(),
+                      "constraint_rows": int(mjx.make_data(env.mj_model)._impl.efc_J.shape[0]),
+                      "compile_and_first_run_s": round(first, 1), "run_s": round(run_s, 2),
+                      "ms_per_agent_step": round(1e3 * run_s / steps, 2)}
+    a, b = runs["culled"], runs["full"]
+    dyaw = np.abs((a["yaw"] - b["yaw"] + np.pi) % (2 * np.pi) - np.pi)
+    out["max_xy_diff_m"] = float(np.linalg.norm(a["xy"] - b["xy"], axis=-1).max())
+    out["max_yaw_diff_rad"] = float(dyaw.max())
+    out["cost_steps_differing"] = int(np.sum(np.asarray(a["cost"]) != np.asarray(b["cost"])))
+    if "vase_speed" in a:
+        out["max_vase_speed_diff"] = float(np.abs(a["vase_speed"] - b["vase_speed"]).max())
+    out["speedup_run"] = round(out["full"]["run_s"] / out["culled"]["run_s"], 2)
+    out["layouts"], out["steps"], out["device"] = layouts, steps, str(jax.devices()[0])
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", default="CarGoal2,CarButton2,CarPush2,DoggoGoal2,DoggoButton2,DoggoPush2")
+    p.add_argument("--c-layouts", type=int, default=6)
+    p.add_argument("--c-steps", type=int, default=500)
+    p.add_argument("--mjx-layouts", type=int, default=8)
+    p.add_argument("--mjx-steps", type=int, default=100, help="0: skip the MJX comparison")
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+    rows = []
+    for name in args.envs.split(","):
+        k = envs_mjx.make(name).physics.max_geom_pairs
+        row = {"env": name, "max_geom_pairs": k, "c_groups": c_overlaps(name, args.c_layouts, args.c_steps)}
+        row["c_worst_overlapping"] = max((g["max_overlapping"] for g in row["c_groups"].values()), default=0)
+        row["exact_on_these_rollouts"] = k < 0 or row["c_worst_overlapping"] <= k
+        print(f"{name}: cull {k}, most overlapping pairs in one group (C) {row['c_worst_overlapping']}", flush=True)
+        if args.mjx_steps:
+            row["mjx"] = mjx_compare(name, args.mjx_layouts, args.mjx_steps)
+            r = row["mjx"]
+            print(f"  MJX: rows {r['full']['constraint_rows']} -> {r['culled']['constraint_rows']}, max xy diff "
+                  f"{r['max_xy_diff_m']:.2e} m, yaw {r['max_yaw_diff_rad']:.2e} rad, cost steps differing "
+                  f"{r['cost_steps_differing']}, run {r['full']['run_s']} s -> {r['culled']['run_s']} s "
+                  f"(x{r['speedup_run']})", flush=True)
+        rows.append(row)
+        if args.out:  # after every env
+            with open(args.out, "w") as f:
+                json.dump({"command": "python -m envs_mjx.cull_check " + " ".join(
+                    f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
+                    "rows": rows}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
