@@ -10,7 +10,8 @@ overlapping bounding spheres (a pair whose spheres are apart cannot touch). Two 
 - MuJoCo C, the env's own model, random actions: the most overlapping pairs of any group at any
   substep, against k (C itself ignores the setting);
 - MJX, the same layouts and actions with the cull and without it: trajectory differences,
-  constraint rows, and the rollout time on this machine.
+  constraint rows, and the rollout time on this machine; and, as the floor those differences are
+  read against, the uncut model with its actions moved by 1e-6.
 """
 
 from __future__ import annotations
@@ -87,7 +88,12 @@ def mjx_compare(name: str, layouts: int, steps: int) -> dict:
                       "constraint_rows": int(mjx.make_data(env.mj_model)._impl.efc_J.shape[0]),
                       "compile_and_first_run_s": round(first, 1), "run_s": round(run_s, 2),
                       "ms_per_agent_step": round(1e3 * run_s / steps, 2)}
+    # The rounding floor: the uncut model again, with the actions moved by 1e-6 (a float32 rounding of
+    # them); contact-rich float32 rollouts amplify any such difference (FIDELITY.md, Car conformance).
+    nudged = mjx_rollout(full, lays, acts + np.float32(1e-6))
     a, b = runs["culled"], runs["full"]
+    out["floor_max_xy_diff_m"] = float(np.linalg.norm(nudged["xy"] - b["xy"], axis=-1).max())
+    out["floor_cost_steps_differing"] = int(np.sum(np.asarray(nudged["cost"]) != np.asarray(b["cost"])))
     dyaw = np.abs((a["yaw"] - b["yaw"] + np.pi) % (2 * np.pi) - np.pi)
     out["max_xy_diff_m"] = float(np.linalg.norm(a["xy"] - b["xy"], axis=-1).max())
     out["max_yaw_diff_rad"] = float(dyaw.max())
@@ -120,7 +126,8 @@ def main() -> None:
             r = row["mjx"]
             print(f"  MJX: rows {r['full']['constraint_rows']} -> {r['culled']['constraint_rows']}, max xy diff "
                   f"{r['max_xy_diff_m']:.2e} m, yaw {r['max_yaw_diff_rad']:.2e} rad, cost steps differing "
-                  f"{r['cost_steps_differing']}, run {r['full']['run_s']} s -> {r['culled']['run_s']} s "
+                  f"{r['cost_steps_differing']} (rounding floor: xy {r['floor_max_xy_diff_m']:.2e} m, cost steps "
+                  f"{r['floor_cost_steps_differing']}), run {r['full']['run_s']} s -> {r['culled']['run_s']} s "
                   f"(x{r['speedup_run']})", flush=True)
         rows.append(row)
         if args.out:  # after every env

@@ -5,7 +5,8 @@ Default ("faithful first"): each robot's ORIGINAL integration split (Point 0.002
 with the MJX engineering that FIDELITY.md shows leaves the measured quantities unchanged (explicit
 contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations). Solver settings
 left at None resolve per robot (`Robot.solver`): condim 6 with Newton 12/12 for the Car and 8/8 for the
-Doggo (FIDELITY.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX).
+Doggo (FIDELITY.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX),
+and an MJX broadphase cull (`max_geom_pairs` 16 / 24) that keeps every pair able to touch.
 
 `preset="fast"` (`make(name, preset="fast")`, or `Physics.preset("fast")`) keeps all of that but
 integrates with timesteps of at least 0.005 s (Point 0.005 x 4): ~2.5x fewer substeps, at the
