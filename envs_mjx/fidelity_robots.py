@@ -303,6 +303,8 @@ def main():
     p.add_argument("--budget-s", type=float, default=600.0, help="stability: wall-clock budget per env")
     p.add_argument("--out", default=None)
     args = p.parse_args()
+    if min(args.stab_steps, args.chunk, args.batch) < 1:
+        p.error("--stab-steps, --chunk and --batch must be at least 1")
     out = []
     if args.stability:
         def save(partial):  # after every chunk: a long run that is cut short keeps what it did

@@ -29,6 +29,6 @@ DOGGO = Robot(
     # none and reproduces SG's settings in MuJoCo C (0.7 / 0.0 cm at 100 steps). FIDELITY.md (Car and Doggo).
     # MJX keeps the 24 nearest pairs of each collision group (e.g. 24 of the 140 leg-capsule/vase
     # pairs): at most 13 ever have overlapping bounding spheres in the three Doggo scenes, so no
-    # contact is lost, and the rows of DoggoGoal2 fall from 3,500 to 1,180 (FIDELITY.md, broadphase cull).
+    # contact is lost, and the rows of DoggoGoal2 fall from 3,513 to 1,193 (FIDELITY.md, broadphase cull).
     solver=(("iterations", 8), ("ls_iterations", 8), ("condim", 6), ("max_geom_pairs", 24)),
 )
