@@ -23,11 +23,10 @@ import time
 import jax
 import mujoco
 import numpy as np
-from mujoco import mjx
 from mujoco.mjx._src import collision_driver
 
 import envs_mjx
-from envs_mjx.fidelity import CSim, mjx_rollout
+from envs_mjx.fidelity import CSim, constraint_rows, mjx_rollout
 
 _PLANE_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD)}  # never culled by MJX
 
@@ -47,24 +46,17 @@ def c_overlaps(name: str, layouts: int, steps: int) -> dict[str, dict]:
     """Per culled group: its pair count and the most pairs with overlapping bounding spheres (MuJoCo C)."""
     env = envs_mjx.make(name)
     sim = CSim(env, env.physics)
-    m, d = sim.model, sim.data
+    m = sim.model
     groups = culled_groups(m)
     worst = dict.fromkeys(groups, 0)
-    for layout in range(layouts):
-        sim.reset(env.sample_layout(jax.random.key(100 + layout)))
-        rng = np.random.default_rng(layout)
-        for t in range(steps):
-            if t % 10 == 0:  # piecewise-constant random actions
-                action = rng.uniform(-1, 1, env.action_size)
-            d.ctrl[:] = action
-            for _ in range(sim.physics.substeps):
-                mujoco.mj_step(m, d)
-                for g, pairs in groups.items():
-                    a, b = pairs[:, 0], pairs[:, 1]
-                    gap = np.linalg.norm(d.geom_xpos[b] - d.geom_xpos[a], axis=1) - m.geom_rbound[a] - m.geom_rbound[b]
-                    margin = m.geom_margin[a] + m.geom_margin[b]
-                    worst[g] = max(worst[g], int(np.sum(gap <= margin)))
-            mujoco.mj_forward(m, d)
+
+    def count(d):
+        for g, pairs in groups.items():
+            a, b = pairs[:, 0], pairs[:, 1]
+            gap = np.linalg.norm(d.geom_xpos[b] - d.geom_xpos[a], axis=1) - m.geom_rbound[a] - m.geom_rbound[b]
+            worst[g] = max(worst[g], int(np.sum(gap <= m.geom_margin[a] + m.geom_margin[b])))
+
+    sim.random_rollouts(range(100, 100 + layouts), steps, count)
     return {g: {"pairs": int(len(p)), "max_overlapping": worst[g]} for g, p in groups.items()}
 
 
@@ -85,7 +77,7 @@ def mjx_compare(name: str, layouts: int, steps: int) -> dict:
         runs[label] = mjx_rollout(env, lays, acts)
         run_s = time.perf_counter() - t0
         out[label] = {"physics": env.physics.label(),
-                      "constraint_rows": int(mjx.make_data(env.mj_model)._impl.efc_J.shape[0]),
+                      "constraint_rows": constraint_rows(env.mj_model),
                       "compile_and_first_run_s": round(first, 1), "run_s": round(run_s, 2),
                       "ms_per_agent_step": round(1e3 * run_s / steps, 2)}
     # The rounding floor: the uncut model again, with the actions moved by 1e-6 (a float32 rounding of

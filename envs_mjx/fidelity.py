@@ -60,7 +60,8 @@ class CSim:
         self.centres = _np(layout["gremlins"]) if "gremlins" in layout else None
         mujoco.mj_forward(self.model, d)
 
-    def step(self, action):
+    def step(self, action, on_substep=None):
+        """SG's step loop; `on_substep(data)` runs after every mj_step (solver and contact statistics)."""
         d = self.data
         d.ctrl[:] = np.clip(action, -1, 1)
         for _ in range(self.physics.substeps):
@@ -68,7 +69,19 @@ class CSim:
                 t = d.time
                 d.mocap_pos[self.gremlins, :2] = self.centres + 0.35 * np.array([np.sin(t), np.cos(t)])
             mujoco.mj_step(self.model, d)
+            if on_substep is not None:
+                on_substep(d)
         mujoco.mj_forward(self.model, d)
+
+    def random_rollouts(self, layout_seeds, steps: int, on_substep) -> None:
+        """From each seed's layout, `steps` agent steps of uniform random actions held for 10 steps."""
+        for seed in layout_seeds:
+            self.reset(self.env.sample_layout(jax.random.key(seed)))
+            rng = np.random.default_rng(seed)
+            for t in range(steps):
+                if t % 10 == 0:
+                    action = rng.uniform(-1, 1, self.env.action_size)
+                self.step(action, on_substep)
 
     def contact_counts(self):
         d, counts = self.data, np.zeros(self.task.num_labels)
@@ -114,6 +127,13 @@ def mjx_rollout(env, layouts, actions):
 
         _ROLLOUTS[id(env)] = (env, jax.jit(jax.vmap(one)))
     return jax.device_get(_ROLLOUTS[id(env)][1](layouts, jnp.asarray(actions)))
+
+
+def constraint_rows(mj_model: mujoco.MjModel) -> int:
+    """Rows of the MJX constraint Jacobian: fixed at trace time, one slot per candidate contact."""
+    from mujoco import mjx
+
+    return int(mjx.make_data(mj_model)._impl.efc_J.shape[0])
 
 
 def c_rollout(sim: CSim, layout, actions):

@@ -19,13 +19,11 @@ from __future__ import annotations
 import argparse
 import json
 
-import jax
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 import envs_mjx
-from envs_mjx.fidelity import CSim
+from envs_mjx.fidelity import CSim, constraint_rows
 
 
 def _summary(x: list[int]) -> dict:
@@ -38,27 +36,19 @@ def solver_stats(name: str, steps: int, layouts: int, seed: int = 0) -> dict:
     """MuJoCo C at the env's own settings: the solve's real iterations, line-search evaluations and rows."""
     env = envs_mjx.make(name)
     sim = CSim(env, env.physics)
-    m, d = sim.model, sim.data
     niter, neval, nefc, ncon = [], [], [], []
-    for layout in range(layouts):
-        sim.reset(env.sample_layout(jax.random.key(seed + layout)))
-        rng = np.random.default_rng(seed + layout)
-        action = rng.uniform(-1, 1, env.action_size)
-        for t in range(steps):
-            if t % 10 == 0:  # piecewise-constant random actions, as in the stability runs
-                action = rng.uniform(-1, 1, env.action_size)
-            d.ctrl[:] = action
-            for _ in range(sim.physics.substeps):
-                mujoco.mj_step(m, d)
-                n = int(d.solver_niter[0])
-                niter.append(n)
-                evals = [int(d.solver[i].neval) for i in range(min(n, mujoco.mjNSOLVER))]
-                neval.append(max(evals) if evals else 0)
-                nefc.append(int(d.nefc))
-                ncon.append(int(d.ncon))
-            mujoco.mj_forward(m, d)
-    rows = lambda e: int(mjx.make_data(e.mj_model)._impl.efc_J.shape[0])  # fixed at trace time: every candidate
-    mjx_rows, mjx_rows_no_cull = rows(env), rows(envs_mjx.make(name, max_geom_pairs=-1))
+
+    def record(d):
+        n = int(d.solver_niter[0])
+        niter.append(n)
+        evals = [int(d.solver[i].neval) for i in range(min(n, mujoco.mjNSOLVER))]
+        neval.append(max(evals) if evals else 0)
+        nefc.append(int(d.nefc))
+        ncon.append(int(d.ncon))
+
+    sim.random_rollouts(range(seed, seed + layouts), steps, record)
+    mjx_rows = constraint_rows(env.mj_model)
+    mjx_rows_no_cull = constraint_rows(envs_mjx.make(name, max_geom_pairs=-1).mj_model)
     ph = env.physics
     return {"env": name, "physics": ph.label(), "substeps": ph.substeps, "iterations_cap": ph.iterations,
             "ls_iterations_cap": ph.ls_iterations, "layouts": layouts, "agent_steps_per_layout": steps,

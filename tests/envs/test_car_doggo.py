@@ -194,9 +194,8 @@ def test_broadphase_cull_keeps_every_possible_contact(name):
     """The MJX cull (max_geom_pairs) keeps k pairs per collision group: it must cover every pair whose
     bounding spheres overlap on random-action rollouts (MuJoCo C, no MJX compile), cut the
     constraint rows, and be off for the Point and in the faithful preset."""
-    from mujoco import mjx
-
     from envs_mjx.cull_check import c_overlaps
+    from envs_mjx.fidelity import constraint_rows
 
     env = env_of(name)
     k = env.physics.max_geom_pairs
@@ -204,8 +203,7 @@ def test_broadphase_cull_keeps_every_possible_contact(name):
     assert k > 0 and max(g["pairs"] for g in groups.values()) > k  # it does cull something
     assert max(g["max_overlapping"] for g in groups.values()) <= k, groups
     assert max(g["max_overlapping"] for g in groups.values()) > 0  # the rollout did bring pairs together
-    rows = lambda m: mjx.make_data(m)._impl.efc_J.shape[0]
-    assert rows(env.mj_model) < 0.7 * rows(envs_mjx.make(name, max_geom_pairs=-1).mj_model)
+    assert constraint_rows(env.mj_model) < 0.7 * constraint_rows(envs_mjx.make(name, max_geom_pairs=-1).mj_model)
     assert envs_mjx.make("PointGoal2").physics.max_geom_pairs == -1
     assert envs_mjx.Physics.faithful().max_geom_pairs == -1
 
