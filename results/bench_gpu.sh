@@ -3,7 +3,7 @@
 # cannot take the others' time. JSONs and logs go to $OUT (copy them into the repo after).
 #   usage: bash results/bench_gpu.sh [part...]
 #   parts: trainer goal2 rest stability-start stability-wait fidelity (default: goal2; goal2
-#   takes up to 540 s and rest up to 300 s, so give each its own call).
+#   takes up to 540 s at the default GOAL2_CAP and rest up to 300 s, so give each its own call).
 #   A device call runs at most 600 s: give it parts that fit. The stability run outlasts a call (the
 #   Car and Doggo take ~0.1 s per agent step at 64-80 envs on an H200, so 10,000 steps take ~17 min
 #   per env): stability-start detaches one process per env (STAB_ENVS, default all six), each
@@ -21,11 +21,16 @@ for part in $PARTS; do
       timeout 330 python3 -m opac2_jax.benchmark --gpu --update-members 1 --updates 100 --num-envs 64 \
         --members 5 --iterations 50 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
       echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;
-    goal2)  # issue 3: the Car and Doggo throughput targets, one capped process per env (JSON after every size)
-      for e in CarGoal2 DoggoGoal2; do
-        timeout 270 python3 -m envs_mjx.benchmark --envs $e --sizes 80,1280,8192 --steps 10 \
-          --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_$e.json" > "$OUT/goal2_$e.log" 2>&1
-        echo "goal2 $e rc $?"; grep "num_envs=" "$OUT/goal2_$e.log"
+    goal2)  # issue 3: the Car and Doggo throughput targets, one capped process per env (JSON after
+      # every size), then the three Point envs, PointGoal2 being the same-run GPU baseline.
+      # GOAL2_CAP: seconds per Car/Doggo env; POINT_CAP: seconds for the Point process.
+      for e in CarGoal2 DoggoGoal2 PointGoal2,PointButton2,PointPush2; do
+        cap=${GOAL2_CAP:-220}; sizes=80,1280,8192
+        [ $e != ${e#Point} ] && cap=${POINT_CAP:-100} && sizes=80,8192
+        tag=${e%%,*}  # PointGoal2 names the Point process's files
+        timeout $cap python3 -m envs_mjx.benchmark --envs $e --sizes $sizes --steps 10 \
+          --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_$tag.json" > "$OUT/goal2_$tag.log" 2>&1
+        echo "goal2 $e rc $?"; grep "MuJoCo C one\|num_envs=" "$OUT/goal2_$tag.log"
       done ;;
     rest)  # issue 3: the other six envs at the 80-env latency point
       timeout 300 python3 -m envs_mjx.benchmark --envs PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2 \
