@@ -123,6 +123,37 @@ def q_estimates(q: jax.Array) -> dict[str, jax.Array]:
     return out
 
 
+def init_networks(key: jax.Array, obs_size: int, action_size: int, nets: dict[str, Any],
+                  num_keys: int | None = None) -> dict[str, Params]:
+    """Parameters of each flax module in `nets` ("pi" and "v" take obs, "q" takes obs and action)
+    on single-row dummy inputs, the i-th module from the i-th of `num_keys` (default: one per
+    module) splits of `key`, so a variant that drops a later network keeps the others' draws."""
+    obs0 = jnp.zeros((1, obs_size), jnp.float32)
+    act0 = jnp.zeros((1, action_size), jnp.float32)
+    keys = jax.random.split(key, num_keys or len(nets))
+    return {name: (net.init(k, obs0, act0) if name == "q" else net.init(k, obs0))["params"]
+            for k, (name, net) in zip(keys, nets.items())}
+
+
+def fresh_train_state(params: dict[str, Params], target_names: tuple[str, ...], log_alpha: jax.Array,
+                      alpha_opt_state: Any, hparams: Any, config: Any, obs_size: int,
+                      action_size: int) -> TrainState:
+    """A learner at step 0: copies of `params[name]` as targets for each of `target_names`, and
+    fresh Adam states for every network."""
+    return TrainState(
+        params=params,
+        target_params={name: jax.tree.map(jnp.copy, params[name]) for name in target_names},
+        opt_state={name: adam_init(p) for name, p in params.items()},
+        log_alpha=log_alpha,
+        alpha_opt_state=alpha_opt_state,
+        step=jnp.zeros((), jnp.int32),
+        hparams=hparams,
+        config=config,
+        obs_size=obs_size,
+        action_size=action_size,
+    )
+
+
 def reset_keeping_alpha(init_fn: Any, ts: TrainState, key: jax.Array) -> TrainState:
     """A freshly initialised learner (networks, targets, optimizer states) that keeps α, its
     optimizer state and the step counter: the resets of Nikishin et al. 2022 (issue 6)."""

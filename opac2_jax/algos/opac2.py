@@ -48,6 +48,8 @@ from opac2_jax import networks as nets
 from opac2_jax.algos.common import (
     TrainState,
     adam_init,
+    fresh_train_state,
+    init_networks,
     adam_step,
     as_hparams,
     learner_reward,
@@ -192,32 +194,14 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
          hparams: Optional[HParams] = None) -> TrainState:
     """Fresh parameters, targets (copies) and Adam states; α starts at exp(init_log_alpha)."""
     hp = as_hparams(HParams() if hparams is None else hparams)
-    k_pi, k_q, k_v = jax.random.split(key, 3)
-    obs0 = jnp.zeros((1, obs_size), jnp.float32)
-    act0 = jnp.zeros((1, action_size), jnp.float32)
-    params = {
-        "pi": _policy_net(config, action_size).init(k_pi, obs0)["params"],
-        "q": _q_net(config).init(k_q, obs0, act0)["params"],
-    }
+    modules = {"pi": _policy_net(config, action_size), "q": _q_net(config)}
     if config.uses_v:
-        params["v"] = _v_net(config).init(k_v, obs0)["params"]
-    target = {}
-    if config.uses_target:
-        name = "v" if config.uses_v else "q"
-        target[name] = jax.tree.map(jnp.copy, params[name])
+        modules["v"] = _v_net(config)
+    params = init_networks(key, obs_size, action_size, modules, num_keys=3)
+    targets = (("v" if config.uses_v else "q"),) if config.uses_target else ()
     log_alpha = hp.init_log_alpha
-    return TrainState(
-        params=params,
-        target_params=target,
-        opt_state={k: adam_init(p) for k, p in params.items()},
-        log_alpha=log_alpha,
-        alpha_opt_state=adam_init(log_alpha),
-        step=jnp.zeros((), jnp.int32),
-        hparams=hp,
-        config=config,
-        obs_size=obs_size,
-        action_size=action_size,
-    )
+    return fresh_train_state(params, targets, log_alpha, adam_init(log_alpha), hp, config,
+                             obs_size, action_size)
 
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:

@@ -28,6 +28,8 @@ from opac2_jax import networks as nets
 from opac2_jax.algos.common import (
     TrainState,
     adam_init,
+    fresh_train_state,
+    init_networks,
     adam_step,
     as_hparams,
     learner_reward,
@@ -96,26 +98,11 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
          hparams: Optional[HParams] = None) -> TrainState:
     """Fresh policy and Q ensemble, target copies of Q, Adam states; α starts at exp(init_log_alpha)."""
     hp = as_hparams(HParams() if hparams is None else hparams)
-    k_pi, k_q = jax.random.split(key)
-    obs0 = jnp.zeros((1, obs_size), jnp.float32)
-    act0 = jnp.zeros((1, action_size), jnp.float32)
-    params = {
-        "pi": _policy_net(config, action_size).init(k_pi, obs0)["params"],
-        "q": _q_net(config).init(k_q, obs0, act0)["params"],
-    }
+    params = init_networks(key, obs_size, action_size,
+                           {"pi": _policy_net(config, action_size), "q": _q_net(config)})
     log_alpha = hp.init_log_alpha
-    return TrainState(
-        params=params,
-        target_params={"q": jax.tree.map(jnp.copy, params["q"])},
-        opt_state={k: adam_init(p) for k, p in params.items()},
-        log_alpha=log_alpha,
-        alpha_opt_state=adam_init(log_alpha),
-        step=jnp.zeros((), jnp.int32),
-        hparams=hp,
-        config=config,
-        obs_size=obs_size,
-        action_size=action_size,
-    )
+    return fresh_train_state(params, ("q",), log_alpha, adam_init(log_alpha), hp, config,
+                             obs_size, action_size)
 
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:

@@ -25,7 +25,8 @@ from flax import struct
 from opac2_jax import networks as nets
 from opac2_jax.algos.common import (
     TrainState,
-    adam_init,
+    fresh_train_state,
+    init_networks,
     adam_step,
     as_hparams,
     learner_reward,
@@ -92,26 +93,10 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
          hparams: Optional[HParams] = None) -> TrainState:
     """Fresh actor and Q ensemble with target copies and Adam states (log_alpha is an unused 0)."""
     hp = as_hparams(HParams() if hparams is None else hparams)
-    k_pi, k_q = jax.random.split(key)
-    obs0 = jnp.zeros((1, obs_size), jnp.float32)
-    act0 = jnp.zeros((1, action_size), jnp.float32)
-    params = {
-        "pi": _actor_net(config, action_size).init(k_pi, obs0)["params"],
-        "q": _q_net(config).init(k_q, obs0, act0)["params"],
-    }
-    zero = jnp.zeros((), jnp.float32)
-    return TrainState(
-        params=params,
-        target_params=jax.tree.map(jnp.copy, params),
-        opt_state={k: adam_init(p) for k, p in params.items()},
-        log_alpha=zero,
-        alpha_opt_state=(),
-        step=jnp.zeros((), jnp.int32),
-        hparams=hp,
-        config=config,
-        obs_size=obs_size,
-        action_size=action_size,
-    )
+    params = init_networks(key, obs_size, action_size,
+                           {"pi": _actor_net(config, action_size), "q": _q_net(config)})
+    return fresh_train_state(params, ("pi", "q"), jnp.zeros((), jnp.float32), (), hp, config,
+                             obs_size, action_size)
 
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:
