@@ -5,8 +5,8 @@
 #   parts: trainer goal2 rest stability-start stability-wait fidelity (default: goal2; goal2
 #   takes up to 540 s at the default GOAL2_CAP and rest up to 300 s, so give each its own call).
 #   A device call runs at most 600 s: give it parts that fit. The stability run outlasts a call (the
-#   Car and Doggo take ~0.1 s per agent step at 64-80 envs on an H200, so 10,000 steps take ~17 min
-#   per env): stability-start detaches one process per env (STAB_ENVS, default all six), each
+#   culled Car takes 99 ms and the Doggo 57 ms per agent step at 80 envs on an H200, so 10,000
+#   steps take ~17 / ~10 min per env): stability-start detaches one process per env (STAB_ENVS, default all six), each
 #   writing its JSON after every chunk; stability-wait (WAIT_S seconds, default 540) packs them
 #   into $OUT/stability.tgz, finished or not. Later calls on the same warm machine repeat the wait.
 set -u
