@@ -12,7 +12,7 @@ TOY = ["--env", "ToyPointGoal", "--num-envs", "5", "--chunk-steps", "250", "--in
        "--update-after", "200", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "64",
        "--buffer-size", "5000", "--val-buffer-size", "500", "--checkpoint-every", "500", "--no-progress"]
 
-# The PointGoal2 smoke configuration; the render test reuses it so the compiled chunk is shared.
+# The PointGoal2 smoke configuration (test_smoke.py); its run also feeds the rollout-GIF test.
 SMOKE = ["--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "500",
          "--initial-steps", "500", "--update-after", "500", "--eval-every", "2000", "--eval-episodes", "1",
          "--batch-size", "64", "--buffer-size", "4000", "--val-buffer-size", "200", "--no-progress"]

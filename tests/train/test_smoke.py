@@ -3,23 +3,34 @@ SAC and TD3 go through the same path on the toy env.
 
 One MJX chunk compile costs ~3 min of a 2-core CI machine, and the env/trainer interface is the
 same for every algorithm (the algorithms are tested on their own in tests/algos), so only OPAC²
-pays it; the render test reuses this configuration's compiled chunk."""
+pays it, once: the rollout-GIF test renders from the same run's final checkpoint."""
 
 from __future__ import annotations
 
 import json
+import os
+import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 
+from opac2_jax import render
 from tests.train._util import SMOKE, TOY, records, run_train
 
 
-def test_pointgoal2_smoke(tmp_path):
-    algo = "opac2"
-    out = tmp_path / algo
-    rc = run_train("--algo", algo, *SMOKE, "--total-steps", "2000", "--checkpoint-every", "0", "--out", str(out))
+@pytest.fixture(scope="module")
+def pointgoal2_run(tmp_path_factory) -> pathlib.Path:
+    """The 2,000-step OPAC² smoke run, with a checkpoint at its end for the render test."""
+    out = tmp_path_factory.mktemp("smoke") / "opac2"
+    rc = run_train("--algo", "opac2", *SMOKE, "--total-steps", "2000", "--checkpoint-every", "2000", "--out", str(out))
     assert rc == 0
+    return out
+
+
+def test_pointgoal2_smoke(pointgoal2_run):
+    algo, out = "opac2", pointgoal2_run
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["algo"] == algo and cfg["env"] == "PointGoal2" and len(cfg["members"]) == 2
     assert cfg["members"][0]["hparams"]["beta"] == pytest.approx(0.075)
@@ -37,6 +48,25 @@ def test_pointgoal2_smoke(tmp_path):
         assert np.isfinite(ev["diag/q_error"])
     # Two seeds are two different learners.
     assert records(out, 0)[-1]["loss/q"] != records(out, 1)[-1]["loss/q"]
+
+
+def test_render_gif(pointgoal2_run, tmp_path):
+    """The rollout GIF of a trained run: restores the checkpoint, plays an episode, renders it offscreen."""
+    backend = render.gl_backend()
+    if backend is None:
+        pytest.skip("no offscreen OpenGL backend (EGL or OSMesa) on this machine")
+    out = tmp_path / "rollout.gif"
+    # In a child process: this one has imported MuJoCo already, and MuJoCo fixes its GL backend then.
+    res = subprocess.run([sys.executable, "-m", "opac2_jax.render", str(pointgoal2_run), "--out", str(out),
+                          "--every", "50", "--size", "96"], env={**os.environ, "MUJOCO_GL": backend},
+                         capture_output=True, text=True, cwd=pathlib.Path(__file__).resolve().parents[2], timeout=900)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "wrote" in res.stdout
+    from PIL import Image
+
+    img = Image.open(out)
+    assert img.n_frames == 20 and img.size == (96, 96)
+    assert out.stat().st_size > 1000
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
