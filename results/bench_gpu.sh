@@ -25,8 +25,8 @@ for part in $PARTS; do
       # every size), then the three Point envs, PointGoal2 being the same-run GPU baseline.
       # GOAL2_CAP: seconds per Car/Doggo env; POINT_CAP: seconds for the Point process.
       for e in CarGoal2 DoggoGoal2 PointGoal2,PointButton2,PointPush2; do
-        cap=${GOAL2_CAP:-220}; sizes=80,1280,8192
-        [ $e != ${e#Point} ] && cap=${POINT_CAP:-100} && sizes=80,8192
+        cap=${GOAL2_CAP:-210}; sizes=80,1280,8192
+        [ $e != ${e#Point} ] && cap=${POINT_CAP:-120} && sizes=80,8192
         tag=${e%%,*}  # PointGoal2 names the Point process's files
         timeout $cap python3 -m envs_mjx.benchmark --envs $e --sizes $sizes --steps 10 \
           --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_$tag.json" > "$OUT/goal2_$tag.log" 2>&1
