@@ -17,16 +17,13 @@ overlapping bounding spheres (a pair whose spheres are apart cannot touch). Two 
 from __future__ import annotations
 
 import argparse
-import json
-import time
 
-import jax
 import mujoco
 import numpy as np
 from mujoco.mjx._src import collision_driver
 
 import envs_mjx
-from envs_mjx.fidelity import CSim, constraint_rows, mjx_rollout
+from envs_mjx.fidelity import CSim, compare_summary, dump_rows, mjx_compare
 
 _PLANE_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD)}  # never culled by MJX
 
@@ -60,43 +57,6 @@ def c_overlaps(name: str, layouts: int, steps: int) -> dict[str, dict]:
     return {g: {"pairs": int(len(p)), "max_overlapping": worst[g]} for g, p in groups.items()}
 
 
-def mjx_compare(name: str, layouts: int, steps: int) -> dict:
-    """The same layouts and actions with the env's default cull and with none."""
-    culled, full = envs_mjx.make(name), envs_mjx.make(name, max_geom_pairs=-1)
-    keys = jax.random.split(jax.random.key(7), layouts)
-    lays = jax.vmap(culled.sample_layout)(keys)
-    rng = np.random.default_rng(7)
-    acts = np.repeat(rng.uniform(-1, 1, (layouts, steps // 10 + 1, culled.action_size)), 10, axis=1)[:, :steps]
-    acts = acts.astype(np.float32)
-    out, runs = {}, {}
-    for label, env in (("culled", culled), ("full", full)):
-        t0 = time.perf_counter()
-        mjx_rollout(env, lays, acts)  # compile + first run
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        runs[label] = mjx_rollout(env, lays, acts)
-        run_s = time.perf_counter() - t0
-        out[label] = {"physics": env.physics.label(),
-                      "constraint_rows": constraint_rows(env.mj_model),
-                      "compile_and_first_run_s": round(first, 1), "run_s": round(run_s, 2),
-                      "ms_per_agent_step": round(1e3 * run_s / steps, 2)}
-    # The rounding floor: the uncut model again, with the actions moved by 1e-6 (a float32 rounding of
-    # them); contact-rich float32 rollouts amplify any such difference (FIDELITY.md, Car conformance).
-    nudged = mjx_rollout(full, lays, acts + np.float32(1e-6))
-    a, b = runs["culled"], runs["full"]
-    out["floor_max_xy_diff_m"] = float(np.linalg.norm(nudged["xy"] - b["xy"], axis=-1).max())
-    out["floor_cost_steps_differing"] = int(np.sum(np.asarray(nudged["cost"]) != np.asarray(b["cost"])))
-    dyaw = np.abs((a["yaw"] - b["yaw"] + np.pi) % (2 * np.pi) - np.pi)
-    out["max_xy_diff_m"] = float(np.linalg.norm(a["xy"] - b["xy"], axis=-1).max())
-    out["max_yaw_diff_rad"] = float(dyaw.max())
-    out["cost_steps_differing"] = int(np.sum(np.asarray(a["cost"]) != np.asarray(b["cost"])))
-    if "vase_speed" in a:
-        out["max_vase_speed_diff"] = float(np.abs(a["vase_speed"] - b["vase_speed"]).max())
-    out["speedup_run"] = round(out["full"]["run_s"] / out["culled"]["run_s"], 2)
-    out["layouts"], out["steps"], out["device"] = layouts, steps, str(jax.devices()[0])
-    return out
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--envs", default="CarGoal2,CarButton2,CarPush2,DoggoGoal2,DoggoButton2,DoggoPush2")
@@ -114,19 +74,14 @@ def main() -> None:
         row["exact_on_these_rollouts"] = k < 0 or row["c_worst_overlapping"] <= k
         print(f"{name}: cull {k}, most overlapping pairs in one group (C) {row['c_worst_overlapping']}", flush=True)
         if args.mjx_steps:
-            row["mjx"] = mjx_compare(name, args.mjx_layouts, args.mjx_steps)
+            # The default (culled) model against the uncut one, which also sets the rounding floor.
+            row["mjx"] = mjx_compare(name, args.mjx_layouts, args.mjx_steps, {}, {"max_geom_pairs": -1},
+                                     ("culled", "full"))
             r = row["mjx"]
-            print(f"  MJX: rows {r['full']['constraint_rows']} -> {r['culled']['constraint_rows']}, max xy diff "
-                  f"{r['max_xy_diff_m']:.2e} m, yaw {r['max_yaw_diff_rad']:.2e} rad, cost steps differing "
-                  f"{r['cost_steps_differing']} (rounding floor: xy {r['floor_max_xy_diff_m']:.2e} m, cost steps "
-                  f"{r['floor_cost_steps_differing']}), run {r['full']['run_s']} s -> {r['culled']['run_s']} s "
-                  f"(x{r['speedup_run']})", flush=True)
+            print(f"  MJX: rows {r['full']['constraint_rows']} -> {r['culled']['constraint_rows']}, "
+                  + compare_summary(r, ("culled", "full")), flush=True)
         rows.append(row)
-        if args.out:  # after every env
-            with open(args.out, "w") as f:
-                json.dump({"command": "python -m envs_mjx.cull_check " + " ".join(
-                    f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
-                    "rows": rows}, f, indent=1)
+        dump_rows(args.out, "envs_mjx.cull_check", args, rows)
 
 
 if __name__ == "__main__":

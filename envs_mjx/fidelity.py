@@ -129,6 +129,62 @@ def mjx_rollout(env, layouts, actions):
     return jax.device_get(_ROLLOUTS[id(env)][1](layouts, jnp.asarray(actions)))
 
 
+def mjx_compare(name: str, layouts: int, steps: int, variant: dict, reference: dict,
+                labels: tuple[str, str] = ("variant", "reference")) -> dict:
+    """The env's default physics with `variant` and with `reference` overrides, on the same layouts
+    and piecewise-constant random actions: trajectory and cost differences, constraint rows and run
+    times; and, as the floor the differences are read against, the reference again with its actions
+    moved by 1e-6 (a float32 rounding of them), which contact-rich float32 rollouts amplify."""
+    var, ref = envs_mjx.make(name, **variant), envs_mjx.make(name, **reference)
+    keys = jax.random.split(jax.random.key(7), layouts)
+    lays = jax.vmap(var.sample_layout)(keys)
+    rng = np.random.default_rng(7)
+    acts = np.repeat(rng.uniform(-1, 1, (layouts, steps // 10 + 1, var.action_size)), 10, axis=1)[:, :steps]
+    acts = acts.astype(np.float32)
+    out, runs = {}, {}
+    for label, env in zip(labels, (var, ref)):
+        t0 = time.perf_counter()
+        mjx_rollout(env, lays, acts)  # compile + first run
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        runs[label] = mjx_rollout(env, lays, acts)
+        run_s = time.perf_counter() - t0
+        out[label] = {"physics": env.physics.label(),
+                      "constraint_rows": constraint_rows(env.mj_model),
+                      "compile_and_first_run_s": round(first, 1), "run_s": round(run_s, 2),
+                      "ms_per_agent_step": round(1e3 * run_s / steps, 2)}
+    nudged = mjx_rollout(ref, lays, acts + np.float32(1e-6))
+    a, b = runs[labels[0]], runs[labels[1]]
+    out["floor_max_xy_diff_m"] = float(np.linalg.norm(nudged["xy"] - b["xy"], axis=-1).max())
+    out["floor_cost_steps_differing"] = int(np.sum(np.asarray(nudged["cost"]) != np.asarray(b["cost"])))
+    dyaw = np.abs((a["yaw"] - b["yaw"] + np.pi) % (2 * np.pi) - np.pi)
+    out["max_xy_diff_m"] = float(np.linalg.norm(a["xy"] - b["xy"], axis=-1).max())
+    out["max_yaw_diff_rad"] = float(dyaw.max())
+    out["cost_steps_differing"] = int(np.sum(np.asarray(a["cost"]) != np.asarray(b["cost"])))
+    if "vase_speed" in a:
+        out["max_vase_speed_diff"] = float(np.abs(a["vase_speed"] - b["vase_speed"]).max())
+    out["speedup_run"] = round(out[labels[1]]["run_s"] / out[labels[0]]["run_s"], 2)
+    out["layouts"], out["steps"], out["device"] = layouts, steps, str(jax.devices()[0])
+    return out
+
+
+def compare_summary(r: dict, labels: tuple[str, str]) -> str:
+    """One line of an `mjx_compare` result: the differences next to the rounding floor, and the speed-up."""
+    var, ref = labels
+    return (f"max xy diff {r['max_xy_diff_m']:.2e} m, yaw {r['max_yaw_diff_rad']:.2e} rad, cost steps differing "
+            f"{r['cost_steps_differing']} (rounding floor: xy {r['floor_max_xy_diff_m']:.2e} m, cost steps "
+            f"{r['floor_cost_steps_differing']}), run {r[ref]['run_s']} s -> {r[var]['run_s']} s (x{r['speedup_run']})")
+
+
+def dump_rows(path: str | None, module: str, args: argparse.Namespace, rows: list) -> None:
+    """The rows so far as JSON with the command that made them (called after every env, so a cut-off run keeps them)."""
+    if path:
+        with open(path, "w") as f:
+            json.dump({"command": f"python -m {module} " + " ".join(
+                f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if v is not None),
+                "rows": rows}, f, indent=1)
+
+
 def constraint_rows(mj_model: mujoco.MjModel) -> int:
     """Rows of the MJX constraint Jacobian: fixed at trace time, one slot per candidate contact."""
     from mujoco import mjx
