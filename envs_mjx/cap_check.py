@@ -36,7 +36,7 @@ def main() -> None:
         r = mjx_compare(name, args.layouts, args.steps, caps, {}, ("capped", "default"))
         r["env"] = name
         print(f"{name}: {r['default']['physics']} -> {r['capped']['physics']}: "
-              + compare_summary(r, ("capped", "default")), flush=True)
+              + compare_summary(r), flush=True)
         rows.append(r)
         dump_rows(args.out, "envs_mjx.cap_check", args, rows)
 

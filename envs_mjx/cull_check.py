@@ -79,7 +79,7 @@ def main() -> None:
                                      ("culled", "full"))
             r = row["mjx"]
             print(f"  MJX: rows {r['full']['constraint_rows']} -> {r['culled']['constraint_rows']}, "
-                  + compare_summary(r, ("culled", "full")), flush=True)
+                  + compare_summary(r), flush=True)
         rows.append(row)
         dump_rows(args.out, "envs_mjx.cull_check", args, rows)
 

@@ -164,13 +164,14 @@ def mjx_compare(name: str, layouts: int, steps: int, variant: dict, reference: d
     if "vase_speed" in a:
         out["max_vase_speed_diff"] = float(np.abs(a["vase_speed"] - b["vase_speed"]).max())
     out["speedup_run"] = round(out[labels[1]]["run_s"] / out[labels[0]]["run_s"], 2)
+    out["labels"] = list(labels)
     out["layouts"], out["steps"], out["device"] = layouts, steps, str(jax.devices()[0])
     return out
 
 
-def compare_summary(r: dict, labels: tuple[str, str]) -> str:
+def compare_summary(r: dict) -> str:
     """One line of an `mjx_compare` result: the differences next to the rounding floor, and the speed-up."""
-    var, ref = labels
+    var, ref = r["labels"]
     return (f"max xy diff {r['max_xy_diff_m']:.2e} m, yaw {r['max_yaw_diff_rad']:.2e} rad, cost steps differing "
             f"{r['cost_steps_differing']} (rounding floor: xy {r['floor_max_xy_diff_m']:.2e} m, cost steps "
             f"{r['floor_cost_steps_differing']}), run {r[ref]['run_s']} s -> {r[var]['run_s']} s (x{r['speedup_run']})")

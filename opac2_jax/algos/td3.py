@@ -25,10 +25,10 @@ from flax import struct
 from opac2_jax import networks as nets
 from opac2_jax.algos.common import (
     TrainState,
-    fresh_train_state,
-    init_networks,
     adam_step,
     as_hparams,
+    fresh_train_state,
+    init_networks,
     learner_reward,
     nonfinite_flag,
     not_terminal,
