@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import time
 
 import jax
@@ -236,12 +237,42 @@ def compare(robot: str, n: int, steps: int, seed: int, with_mjx: bool = True) ->
             "seed": seed, "results": summarise(runs, kinds, steps), "seconds": timing}
 
 
+STATS = ("steps_done", "nonfinite_env_steps", "robot_z_min", "robot_z_max", "lowest_robot_geom_centre_z",
+         "max_abs_qvel", "seconds")
+
+
+def save_run_state(path: str, carry, key: jax.Array, summary: dict) -> None:
+    """The batched env state, the action key and the running summary, so a later call can go on."""
+    leaves = [np.asarray(x) for x in jax.tree_util.tree_leaves(carry)]
+    tmp = path + ".tmp.npz"
+    np.savez_compressed(tmp, *leaves, key=np.asarray(jax.random.key_data(key)), summary=json.dumps(summary))
+    os.replace(tmp, path)
+
+
+def load_run_state(path: str, carry, name: str, batch: int):
+    """`carry` filled from a state file of `save_run_state`; a file of another env or batch is refused."""
+    with np.load(path) as f:
+        summary = json.loads(str(f["summary"]))
+        if (summary["env"], summary["batch"]) != (name, batch):
+            raise SystemExit(f"{path}: a state of {summary['env']} x {summary['batch']} envs, "
+                             f"not {name} x {batch}; remove it or pass another --state")
+        leaves, treedef = jax.tree_util.tree_flatten(carry)
+        saved = [f[f"arr_{i}"] for i in range(len(leaves))]
+        if len(f.files) != len(leaves) + 2 or any(
+                a.shape != b.shape or a.dtype != b.dtype for a, b in zip(saved, leaves)):
+            raise SystemExit(f"{path}: its arrays do not match {name}'s state (written by other code?)")
+        key = jax.random.wrap_key_data(jnp.asarray(f["key"]))
+    return jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in saved]), key, summary
+
+
 def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float,
-              on_chunk=None) -> dict:
+              on_chunk=None, state_path: str | None = None) -> dict:
     """Random actions on `batch` envs for `steps` agent steps: non-finite states, robot heights, speeds.
 
     `on_chunk(summary)` gets the running summary after every chunk, so a run cut short by its
-    device call still leaves what it measured (the Car and Doggo take ~0.1 s per step on a GPU)."""
+    device call still leaves what it measured (the Car and Doggo take ~0.1 s per step on a GPU).
+    With `state_path` the run also saves its state after every chunk and, if the file exists,
+    goes on from it: 10,000 steps of the Car outlast a device session."""
     env = envs_mjx.make(name)
     body = env._robot_body
     floor = scene.geom_ids(env.mj_model, [scene.FLOOR])[0]
@@ -266,9 +297,15 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
     t0 = time.time()
     state = jax.jit(venv.reset)(jax.random.PRNGKey(seed))  # (states, reset keys); raw keys, as the trainer uses
     run = jax.jit(run)
-    done, bad, zmin, zmax, gmin, vmax, compile_s = 0, 0, np.inf, -np.inf, np.inf, 0.0, None
+    done, bad, zmin, zmax, gmin, vmax, before, compile_s = 0, 0, np.inf, -np.inf, np.inf, 0.0, 0.0, None
     key = jax.random.key(seed + 1)
-    while done < steps and (time.time() - t0 < budget_s or done == 0):
+    resumed_from = 0
+    if state_path and os.path.exists(state_path):
+        state, key, prev = load_run_state(state_path, state, name, batch)
+        done, bad, zmin, zmax, gmin, vmax, before = (prev[k] for k in STATS)
+        resumed_from = done
+    summary = None
+    while done < steps and (time.time() - t0 < budget_s or summary is None):
         key, sub = jax.random.split(key)
         state, (fin, z, gz, v) = run(state, sub)
         fin, z, gz, v = map(_np, (fin, z, gz, v))
@@ -282,9 +319,14 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
                    "steps_asked": steps, "nonfinite_env_steps": bad, "robot_z_min": round(zmin, 4),
                    "robot_z_max": round(zmax, 4), "lowest_robot_geom_centre_z": round(gmin, 4),
                    "max_abs_qvel": round(vmax, 2), "first_chunk_s_incl_compile": compile_s,
-                   "seconds": round(time.time() - t0, 1), "device": str(jax.devices()[0])}
+                   "seconds": round(before + time.time() - t0, 1), "resumed_from_step": resumed_from,
+                   "device": str(jax.devices()[0])}
+        if state_path:
+            save_run_state(state_path, state, key, summary)
         if on_chunk is not None:
             on_chunk(summary)
+    if summary is None:  # the state file already held every step asked for
+        summary = {**prev, "steps_asked": steps}
     return summary
 
 
@@ -302,9 +344,13 @@ def main():
     p.add_argument("--chunk", type=int, default=100)
     p.add_argument("--budget-s", type=float, default=600.0, help="stability: wall-clock budget per env")
     p.add_argument("--out", default=None)
+    p.add_argument("--state", default=None,
+                   help="stability, one env: save the run's state here after every chunk, and go on from it if it exists")
     args = p.parse_args()
     if min(args.stab_steps, args.chunk, args.batch) < 1:
         p.error("--stab-steps, --chunk and --batch must be at least 1")
+    if args.state and (not args.stability or len(args.envs) != 1):
+        p.error("--state goes with --stability and one env in --envs")
     out = []
     if args.stability:
         def save(partial):  # after every chunk: a long run that is cut short keeps what it did
@@ -313,7 +359,7 @@ def main():
                     json.dump(out + [partial], f, indent=1)
 
         for name in args.envs:
-            r = stability(name, args.batch, args.stab_steps, args.chunk, args.seed, args.budget_s, save)
+            r = stability(name, args.batch, args.stab_steps, args.chunk, args.seed, args.budget_s, save, args.state)
             print(json.dumps(r), flush=True)
             out.append(r)
     else:

@@ -8,7 +8,9 @@
 #   culled Car takes 99 ms and the Doggo 57 ms per agent step at 80 envs on an H200, so 10,000
 #   steps take ~17 / ~10 min per env): stability-start detaches one process per env (STAB_ENVS, default all six), each
 #   writing its JSON after every chunk; stability-wait (WAIT_S seconds, default 540) packs them
-#   into $OUT/stability.tgz, finished or not. Later calls on the same warm machine repeat the wait.
+#   into $OUT/stability.tgz, finished or not, with each env's state file ($OUT/<env>.npz) beside it.
+#   Later calls on the same warm machine repeat the wait. On a fresh machine, put the state files
+#   back in runs/stability/ (carry it) and stability-start goes on from them.
 set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
@@ -39,9 +41,10 @@ for part in $PARTS; do
     stability-start)  # issue 3: 64 envs x 10,000 random-action steps per env, one detached process each
       mkdir -p "$STAB_DIR"
       for e in $STAB_ENVS; do
+        sed -i '/^exit /d' "$STAB_DIR/$e.log" 2>/dev/null  # a carried log from an earlier call goes on
         setsid bash -c "XLA_PYTHON_CLIENT_MEM_FRACTION=0.12 python3 -m envs_mjx.fidelity_robots --stability \
           --envs $e --batch 64 --stab-steps 10000 --chunk 250 --budget-s 100000 --out $STAB_DIR/$e.json \
-          > $STAB_DIR/$e.log 2>&1; echo \"exit \$?\" >> $STAB_DIR/$e.log" < /dev/null > /dev/null 2>&1 &
+          --state $STAB_DIR/$e.npz >> $STAB_DIR/$e.log 2>&1; echo \"exit \$?\" >> $STAB_DIR/$e.log" < /dev/null > /dev/null 2>&1 &
       done
       echo "stability started: $STAB_ENVS" ;;
     stability-wait)  # issue 3: wait for the detached stability runs, then pack their JSONs and logs
@@ -55,7 +58,8 @@ for part in $PARTS; do
       for e in $STAB_ENVS; do
         printf '%s: ' "$e"; python3 -c "import json,sys; r=json.load(open(sys.argv[1]))[-1]; print(r['steps_done'], 'steps,', r['nonfinite_env_steps'], 'non-finite, z', r['robot_z_min'], r['robot_z_max'], r['seconds'], 's')" "$STAB_DIR/$e.json" 2>/dev/null || tail -n 2 "$STAB_DIR/$e.log"
       done
-      tar czf "$OUT/stability.tgz" -C runs stability ;;
+      tar czf "$OUT/stability.tgz" -C runs --exclude '*.npz' stability
+      cp "$STAB_DIR"/*.npz "$OUT"/ 2>/dev/null; ls -l "$OUT" ;;
     fidelity)  # issue 3: the MJX rows of the substitution table (C rows are in FIDELITY.md already)
       timeout 560 python3 -m envs_mjx.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1

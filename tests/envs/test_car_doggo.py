@@ -244,3 +244,25 @@ def test_resting_vases_cost_nothing(name):
         speeds.append(s.metrics["cost_vases_velocity"])
     speeds = np.asarray(jax.device_get(jnp.stack(speeds)))
     assert speeds.max() == 0.0, f"vase-velocity cost at rest, max per step {speeds.max(1).round(3).tolist()}"
+
+
+def test_stability_state_file_round_trip_and_refusals(tmp_path):
+    """The long stability run goes on across device sessions from its state file; a file of another
+    env, batch or state layout must be refused rather than silently continued."""
+    from envs_mjx.fidelity_robots import load_run_state, save_run_state
+
+    carry = ({"qpos": jnp.arange(6.0).reshape(2, 3), "n": jnp.array([1, 2], jnp.int32)}, jnp.zeros((2, 2), jnp.uint32))
+    key = jax.random.key(7)
+    summary = {"env": "CarGoal2", "batch": 2, "steps_done": 250}
+    path = str(tmp_path / "s.npz")
+    save_run_state(path, carry, key, summary)
+    template = jax.tree_util.tree_map(jnp.zeros_like, carry)
+    got, got_key, got_summary = load_run_state(path, template, "CarGoal2", 2)
+    same = jax.tree_util.tree_map(lambda a, b: bool(jnp.array_equal(a, b)), got, carry)
+    assert all(jax.tree_util.tree_leaves(same)) and got_summary == summary
+    assert jnp.array_equal(jax.random.key_data(got_key), jax.random.key_data(key))
+    with pytest.raises(SystemExit, match="not CarGoal2 x 3"):
+        load_run_state(path, template, "CarGoal2", 3)
+    wrong = ({"qpos": jnp.zeros((2, 4)), "n": jnp.zeros(2, jnp.int32)}, jnp.zeros((2, 2), jnp.uint32))
+    with pytest.raises(SystemExit, match="do not match"):
+        load_run_state(path, wrong, "CarGoal2", 2)
