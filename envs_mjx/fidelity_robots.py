@@ -42,6 +42,7 @@ import numpy as np
 
 import envs_mjx
 from envs_mjx import scene
+from envs_mjx.navigation import contacts_of
 from envs_mjx.physics import Physics
 from envs_mjx.vector import VectorEnv
 
@@ -238,7 +239,60 @@ def compare(robot: str, n: int, steps: int, seed: int, with_mjx: bool = True) ->
 
 
 STATS = ("steps_done", "nonfinite_env_steps", "robot_z_min", "robot_z_max", "lowest_robot_geom_centre_z",
-         "max_abs_qvel", "seconds")
+         "max_abs_qvel", "seconds", "deepest_floor_contact_m", "env_steps_floor_contact_below")
+# Floor penetration thresholds (m) for the counts of env-steps whose deepest robot-floor contact lies
+# below each: a tunnelling robot would show in the last bins; soft contacts alone fill the first.
+PEN_EDGES = (-0.01, -0.02, -0.03, -0.04, -0.06, -0.1)
+
+
+def robot_floor_geoms(env):
+    """(floor geom id, boolean mask of the robot's other geoms) for the penetration statistics."""
+    floor = int(scene.geom_ids(env.mj_model, [scene.FLOOR])[0])
+    mask = np.asarray(env._robot_mask).copy()
+    mask[floor] = False
+    return floor, mask
+
+
+def stability_summary(name: str, physics: str, batch: int, steps: int, stats: dict, extra: dict) -> dict:
+    """One record for the MJX run and its MuJoCo C reference alike (rounded running statistics)."""
+    r = {"env": name, "physics": physics, "batch": batch, "steps_done": stats["steps_done"], "steps_asked": steps,
+         "nonfinite_env_steps": stats["nonfinite_env_steps"]}
+    for k, nd in (("robot_z_min", 4), ("robot_z_max", 4), ("lowest_robot_geom_centre_z", 4), ("max_abs_qvel", 2),
+                  ("deepest_floor_contact_m", 4), ("seconds", 1)):
+        r[k] = round(float(stats[k]), nd) if np.isfinite(stats[k]) else None  # None: no robot-floor contact slot
+    r["env_steps_floor_contact_below"] = dict(zip(map(str, PEN_EDGES), map(int, stats["env_steps_floor_contact_below"])))
+    return {**r, **extra}
+
+
+def fold(stats: dict, finite, z, gz, v, pen, seconds: float) -> dict:
+    """The running statistics after one more chunk of per-env-step arrays."""
+    pen = np.asarray(pen)
+    return {"steps_done": stats["steps_done"], "nonfinite_env_steps": stats["nonfinite_env_steps"] + int((~finite).sum()),
+            "robot_z_min": min(stats["robot_z_min"], float(np.nanmin(z))),
+            "robot_z_max": max(stats["robot_z_max"], float(np.nanmax(z))),
+            "lowest_robot_geom_centre_z": min(stats["lowest_robot_geom_centre_z"], float(np.nanmin(gz))),
+            "max_abs_qvel": max(stats["max_abs_qvel"], float(np.nanmax(v))),
+            "deepest_floor_contact_m": min(stats["deepest_floor_contact_m"], float(np.nanmin(pen, initial=np.inf))),
+            "env_steps_floor_contact_below": [a + int((pen < e).sum()) for a, e in
+                                              zip(stats["env_steps_floor_contact_below"], PEN_EDGES)],
+            "seconds": seconds}
+
+
+def fresh_stats() -> dict:
+    return {"steps_done": 0, "nonfinite_env_steps": 0, "robot_z_min": np.inf, "robot_z_max": -np.inf,
+            "lowest_robot_geom_centre_z": np.inf, "max_abs_qvel": 0.0, "deepest_floor_contact_m": np.inf,
+            "env_steps_floor_contact_below": [0] * len(PEN_EDGES), "seconds": 0.0}
+
+
+def stats_of(summary: dict) -> dict:
+    """Running statistics back from a saved summary (keys a run of older code lacks start fresh)."""
+    st = fresh_stats()
+    for k in STATS:
+        if summary.get(k) is not None:
+            st[k] = summary[k]
+    if isinstance(st["env_steps_floor_contact_below"], dict):
+        st["env_steps_floor_contact_below"] = [st["env_steps_floor_contact_below"].get(str(e), 0) for e in PEN_EDGES]
+    return st
 
 
 def save_run_state(path: str, carry, key: jax.Array, summary: dict) -> None:
@@ -275,9 +329,8 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
     goes on from it: 10,000 steps of the Car outlast a device session."""
     env = envs_mjx.make(name)
     body = env._robot_body
-    floor = scene.geom_ids(env.mj_model, [scene.FLOOR])[0]
-    robot_geoms = np.nonzero(np.asarray(env._robot_mask))[0]
-    robot_geoms = robot_geoms[robot_geoms != floor]
+    floor, robot = robot_floor_geoms(env)
+    robot_geoms, robot = np.nonzero(robot)[0], jnp.asarray(robot)
 
     venv = VectorEnv(env, batch)  # the trainer's batched env: ended episodes reset under one batch-level cond
 
@@ -290,37 +343,35 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
                 & jnp.all(jnp.isfinite(s.obs), -1)
             z = s.data.xpos[:, body, 2]
             gz = s.data.geom_xpos[:, robot_geoms, 2]
-            return (s, reset_keys), (finite, z, jnp.min(gz, -1), jnp.max(jnp.abs(s.data.qvel), -1))
+            c = contacts_of(s.data)  # the last substep's contacts: what the solver saw
+            g1, g2 = c.geom[..., 0], c.geom[..., 1]
+            on_floor = ((g1 == floor) & robot[g2]) | ((g2 == floor) & robot[g1])
+            pen = jnp.min(jnp.where(on_floor, c.dist, jnp.inf), -1)
+            return (s, reset_keys), (finite, z, jnp.min(gz, -1), jnp.max(jnp.abs(s.data.qvel), -1), pen)
 
         return jax.lax.scan(f, carry, jax.random.split(key, chunk))
 
     t0 = time.time()
     state = jax.jit(venv.reset)(jax.random.PRNGKey(seed))  # (states, reset keys); raw keys, as the trainer uses
     run = jax.jit(run)
-    done, bad, zmin, zmax, gmin, vmax, before, compile_s = 0, 0, np.inf, -np.inf, np.inf, 0.0, 0.0, None
-    key = jax.random.key(seed + 1)
-    resumed_from = 0
+    stats, key, resumed_from, compile_s = fresh_stats(), jax.random.key(seed + 1), 0, None
     if state_path and os.path.exists(state_path):
         state, key, prev = load_run_state(state_path, state, name, batch)
-        done, bad, zmin, zmax, gmin, vmax, before = (prev[k] for k in STATS)
-        resumed_from = done
-    summary = None
-    while done < steps and (time.time() - t0 < budget_s or summary is None):
+        stats, resumed_from = stats_of(prev), prev["steps_done"]
+    # the floor-contact statistics came after the first runs: a resumed older run counts them from here on
+    pen_from = 0 if resumed_from == 0 else prev.get("floor_contact_counted_from_step", resumed_from)
+    before, summary = stats["seconds"], None
+    while stats["steps_done"] < steps and (time.time() - t0 < budget_s or summary is None):
         key, sub = jax.random.split(key)
-        state, (fin, z, gz, v) = run(state, sub)
-        fin, z, gz, v = map(_np, (fin, z, gz, v))
+        state, out = run(state, sub)
+        out = map(_np, out)
         if compile_s is None:
             compile_s = round(time.time() - t0, 1)
-        bad += int((~fin).sum())
-        zmin, zmax = min(zmin, float(np.nanmin(z))), max(zmax, float(np.nanmax(z)))
-        gmin, vmax = min(gmin, float(np.nanmin(gz))), max(vmax, float(np.nanmax(v)))
-        done += chunk
-        summary = {"env": name, "physics": env.physics.label(), "batch": batch, "steps_done": done,
-                   "steps_asked": steps, "nonfinite_env_steps": bad, "robot_z_min": round(zmin, 4),
-                   "robot_z_max": round(zmax, 4), "lowest_robot_geom_centre_z": round(gmin, 4),
-                   "max_abs_qvel": round(vmax, 2), "first_chunk_s_incl_compile": compile_s,
-                   "seconds": round(before + time.time() - t0, 1), "resumed_from_step": resumed_from,
-                   "device": str(jax.devices()[0])}
+        stats["steps_done"] += chunk
+        stats = fold(stats, *out, seconds=before + time.time() - t0)
+        summary = stability_summary(name, env.physics.label(), batch, steps, stats, {
+            "floor_contact_counted_from_step": pen_from, "first_chunk_s_incl_compile": compile_s,
+            "resumed_from_step": resumed_from, "device": str(jax.devices()[0])})
         if state_path:
             save_run_state(state_path, state, key, summary)
         if on_chunk is not None:
@@ -328,6 +379,33 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
     if summary is None:  # the state file already held every step asked for
         summary = {**prev, "steps_asked": steps}
     return summary
+
+
+def c_stability(name: str, episodes: int, steps: int, seed: int, faithful: bool = True) -> dict:
+    """The same statistics from MuJoCo C: SG's settings and original geometry (or the env's physics and
+    MJX substitution), `episodes` episodes of `steps` i.i.d. uniform actions from sampled layouts.
+
+    It says what SG's own soft contacts do to the robot, so the MJX run's penetration has a yardstick."""
+    env = envs_mjx.make(name)
+    sim = CSim(env, Physics.faithful(), False) if faithful else CSim(env, env.physics, True)
+    m, d = sim.model, sim.data
+    floor = int(scene.geom_ids(m, [scene.FLOOR])[0])
+    geoms = np.nonzero(sim.is_robot & (np.arange(m.ngeom) != floor))[0]
+    rng, t0, stats = np.random.default_rng(seed), time.time(), fresh_stats()
+    for i in range(episodes):
+        sim.reset({k: _np(v) for k, v in env.sample_layout(jax.random.key(seed + i)).items() if k != "ok"})
+        rec = {k: np.zeros(steps) for k in ("z", "gz", "v", "pen")}
+        finite = np.ones(steps, bool)
+        for t in range(steps):
+            sim.step(rng.uniform(-1, 1, env.action_size))
+            finite[t] = np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()
+            rec["z"][t], rec["gz"][t], rec["v"][t] = d.xpos[sim.body, 2], d.geom_xpos[geoms, 2].min(), np.abs(d.qvel).max()
+            rec["pen"][t] = min((c.dist for c in d.contact[:d.ncon]
+                                 if floor in (c.geom1, c.geom2) and sim.is_robot[c.geom1 + c.geom2 - floor]), default=np.inf)
+        stats = fold(stats, finite, rec["z"], rec["gz"], rec["v"], rec["pen"], time.time() - t0)
+    stats["steps_done"] = steps  # per episode, as the MJX run counts per env
+    label = sim.physics.label() + ("" if faithful else " + MJX substitution")
+    return stability_summary(name, label, episodes, steps, stats, {"engine": "MuJoCo C", "episodes": episodes})
 
 
 def main():
@@ -344,6 +422,10 @@ def main():
     p.add_argument("--chunk", type=int, default=100)
     p.add_argument("--budget-s", type=float, default=600.0, help="stability: wall-clock budget per env")
     p.add_argument("--out", default=None)
+    p.add_argument("--c-reference", action="store_true",
+                   help="stability: MuJoCo C at SG's settings instead (--batch episodes of --stab-steps steps each)")
+    p.add_argument("--c-default", action="store_true",
+                   help="with --c-reference: the env's physics and the MJX substitution instead of SG's settings")
     p.add_argument("--state", default=None,
                    help="stability, one env: save the run's state here after every chunk, and go on from it if it exists")
     args = p.parse_args()
@@ -351,6 +433,10 @@ def main():
         p.error("--stab-steps, --chunk and --batch must be at least 1")
     if args.state and (not args.stability or len(args.envs) != 1):
         p.error("--state goes with --stability and one env in --envs")
+    if (args.c_reference or args.c_default) and not args.stability or args.c_default and not args.c_reference:
+        p.error("--c-reference goes with --stability, and --c-default with --c-reference")
+    if args.c_reference and args.state:
+        p.error("--state is for the MJX run; the MuJoCo C reference runs in one go")
     out = []
     if args.stability:
         def save(partial):  # after every chunk: a long run that is cut short keeps what it did
@@ -359,7 +445,10 @@ def main():
                     json.dump(out + [partial], f, indent=1)
 
         for name in args.envs:
-            r = stability(name, args.batch, args.stab_steps, args.chunk, args.seed, args.budget_s, save, args.state)
+            if args.c_reference:
+                r = c_stability(name, args.batch, args.stab_steps, args.seed, not args.c_default)
+            else:
+                r = stability(name, args.batch, args.stab_steps, args.chunk, args.seed, args.budget_s, save, args.state)
             print(json.dumps(r), flush=True)
             out.append(r)
     else:

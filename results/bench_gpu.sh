@@ -6,8 +6,8 @@
 #   takes up to 540 s at the default GOAL2_CAP and rest up to 300 s, so give each its own call).
 #   A device call runs at most 600 s: give it parts that fit. The stability run outlasts a call (the
 #   culled Car takes 99 ms and the Doggo 57 ms per agent step at 80 envs on an H200, so 10,000
-#   steps take ~17 / ~10 min per env): stability-start detaches one process per env (STAB_ENVS, default all six), each
-#   writing its JSON after every chunk; stability-wait (WAIT_S seconds, default 540) packs them
+#   steps take ~17 / ~10 min per env): stability-start detaches a chain that runs the envs (STAB_ENVS,
+#   default all six) one after another, each writing its JSON and state after every chunk; stability-wait (WAIT_S seconds, default 540) packs them
 #   into $OUT/stability.tgz, finished or not, with each env's state file ($OUT/<env>.npz) beside it.
 #   Later calls on the same warm machine repeat the wait. On a fresh machine, put the state files
 #   back in runs/stability/ (carry it) and stability-start goes on from them.
@@ -15,7 +15,7 @@ set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 PARTS=${*:-goal2}
-STAB_ENVS=${STAB_ENVS:-CarGoal2 CarButton2 CarPush2 DoggoGoal2 DoggoButton2 DoggoPush2}
+STAB_ENVS=${STAB_ENVS:-DoggoGoal2 DoggoButton2 DoggoPush2 CarGoal2 CarButton2 CarPush2}
 STAB_DIR=runs/stability
 for part in $PARTS; do
   case $part in
@@ -38,14 +38,18 @@ for part in $PARTS; do
       timeout 300 python3 -m envs_mjx.benchmark --envs PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2 \
         --sizes 80 --steps 20 --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_rest.json" > "$OUT/rest.log" 2>&1
       echo "rest rc $?"; tail -n 10 "$OUT/rest.log" ;;
-    stability-start)  # issue 3: 64 envs x 10,000 random-action steps per env, one detached process each
+    stability-start)  # issue 3: 64 envs x 10,000 random-action steps per env, the envs one after another
+      # in one detached chain (six processes side by side ran ~10 % slower in all than one at a time,
+      # H100, 2026-12-14), each going on from its state file if one is there
       mkdir -p "$STAB_DIR"
+      chain=""
       for e in $STAB_ENVS; do
         sed -i '/^exit /d' "$STAB_DIR/$e.log" 2>/dev/null  # a carried log from an earlier call goes on
-        setsid bash -c "XLA_PYTHON_CLIENT_MEM_FRACTION=0.12 python3 -m envs_mjx.fidelity_robots --stability \
+        chain="$chain XLA_PYTHON_CLIENT_MEM_FRACTION=0.5 python3 -m envs_mjx.fidelity_robots --stability \
           --envs $e --batch 64 --stab-steps 10000 --chunk 250 --budget-s 100000 --out $STAB_DIR/$e.json \
-          --state $STAB_DIR/$e.npz >> $STAB_DIR/$e.log 2>&1; echo \"exit \$?\" >> $STAB_DIR/$e.log" < /dev/null > /dev/null 2>&1 &
+          --state $STAB_DIR/$e.npz >> $STAB_DIR/$e.log 2>&1; echo \"exit \$?\" >> $STAB_DIR/$e.log;"
       done
+      setsid bash -c "$chain" < /dev/null > /dev/null 2>&1 &
       echo "stability started: $STAB_ENVS" ;;
     stability-wait)  # issue 3: wait for the detached stability runs, then pack their JSONs and logs
       end=$(( $(date +%s) + ${WAIT_S:-540} ))
