@@ -9,8 +9,9 @@
 #   steps take ~17 / ~10 min per env): stability-start detaches a chain that runs the envs (STAB_ENVS,
 #   default all six) one after another, each writing its JSON and state after every chunk; stability-wait (WAIT_S seconds, default 540) packs them
 #   into $OUT/stability.tgz, finished or not, with each env's state file ($OUT/<env>.npz) beside it.
-#   Later calls on the same warm machine repeat the wait. On a fresh machine, put the state files
-#   back in runs/stability/ (carry it) and stability-start goes on from them.
+#   Later calls on the same warm machine repeat the wait. After each call, bring the states home
+#   with `python results/stability_collect.py <files_at>` (it keeps whichever state is ahead); on a
+#   fresh machine, carry runs/stability and stability-start goes on from the states there.
 set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader

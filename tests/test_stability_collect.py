@@ -1,0 +1,38 @@
+"""results/stability_collect.py: a device call's stability states come home only if they are ahead."""
+
+import importlib.util
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from envs_mjx.fidelity_robots import save_run_state
+
+_spec = importlib.util.spec_from_file_location(
+    "stability_collect", pathlib.Path(__file__).parents[1] / "results" / "stability_collect.py")
+sc = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(sc)
+
+
+def _state(folder: pathlib.Path, env: str, steps: int) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    save_run_state(str(folder / f"{env}.npz"), (jnp.zeros(3),), jax.random.key(0),
+                   {"env": env, "batch": 64, "steps_done": steps})
+
+
+def test_newer_states_replace_older_never_the_reverse(tmp_path):
+    home, call = tmp_path / "home", tmp_path / "call"
+    _state(home, "CarGoal2", 1500)
+    _state(call, "CarGoal2", 250)     # a fresh machine that started over
+    _state(call, "DoggoGoal2", 2000)  # new progress
+    lines = sc.collect(call, home)
+    assert sc.steps_in(home / "CarGoal2.npz") == 1500 and sc.steps_in(home / "DoggoGoal2.npz") == 2000
+    assert any("kept the local state" in x for x in lines)
+
+
+def test_a_corrupt_state_file_is_refused(tmp_path):
+    (tmp_path / "call").mkdir()
+    (tmp_path / "call" / "CarGoal2.npz").write_bytes(b"not a zip")
+    with pytest.raises(SystemExit, match="not a stability state file"):
+        sc.collect(tmp_path / "call", tmp_path / "home")
