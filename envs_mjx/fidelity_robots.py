@@ -30,6 +30,7 @@ torso height and geoms below the floor.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -303,13 +304,20 @@ def save_run_state(path: str, carry, key: jax.Array, summary: dict) -> None:
     os.replace(tmp, path)
 
 
-def load_run_state(path: str, carry, name: str, batch: int):
-    """`carry` filled from a state file of `save_run_state`; a file of another env or batch is refused."""
+def saved_summary(path: str, name: str, batch: int) -> dict:
+    """The summary in a state file of `save_run_state`; a file of another env or batch is refused."""
     with np.load(path) as f:
         summary = json.loads(str(f["summary"]))
-        if (summary["env"], summary["batch"]) != (name, batch):
-            raise SystemExit(f"{path}: a state of {summary['env']} x {summary['batch']} envs, "
-                             f"not {name} x {batch}; remove it or pass another --state")
+    if (summary["env"], summary["batch"]) != (name, batch):
+        raise SystemExit(f"{path}: a state of {summary['env']} x {summary['batch']} envs, "
+                         f"not {name} x {batch}; remove it or pass another --state")
+    return summary
+
+
+def load_run_state(path: str, carry, name: str, batch: int):
+    """`carry` filled from a state file of `save_run_state` (checked as `saved_summary` checks it)."""
+    summary = saved_summary(path, name, batch)
+    with np.load(path) as f:
         leaves, treedef = jax.tree_util.tree_flatten(carry)
         saved = [f[f"arr_{i}"] for i in range(len(leaves))]
         if len(f.files) != len(leaves) + 2 or any(
@@ -327,6 +335,10 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
     device call still leaves what it measured (the Car and Doggo take ~0.1 s per step on a GPU).
     With `state_path` the run also saves its state after every chunk and, if the file exists,
     goes on from it: 10,000 steps of the Car outlast a device session."""
+    if state_path and os.path.exists(state_path):
+        prev = saved_summary(state_path, name, batch)
+        if prev["steps_done"] >= steps:  # done in an earlier call: nothing to compile
+            return {**prev, "steps_asked": steps}
     env = envs_mjx.make(name)
     body = env._robot_body
     floor, robot = robot_floor_geoms(env)
@@ -360,7 +372,8 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
         stats, resumed_from = stats_of(prev), prev["steps_done"]
     # the floor-contact statistics came after the first runs: a resumed older run counts them from here on
     pen_from = 0 if resumed_from == 0 else prev.get("floor_contact_counted_from_step", resumed_from)
-    before, summary = stats["seconds"], None
+    before, summary, saving = stats["seconds"], None, None
+    saver = concurrent.futures.ThreadPoolExecutor(1)  # a state file is ~30 MiB: write it while the next chunk runs
     while stats["steps_done"] < steps and (time.time() - t0 < budget_s or summary is None):
         key, sub = jax.random.split(key)
         state, out = run(state, sub)
@@ -373,11 +386,14 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
             "floor_contact_counted_from_step": pen_from, "first_chunk_s_incl_compile": compile_s,
             "resumed_from_step": resumed_from, "device": str(jax.devices()[0])})
         if state_path:
-            save_run_state(state_path, state, key, summary)
+            if saving is not None:
+                saving.result()
+            saving = saver.submit(save_run_state, state_path, state, key, summary)
         if on_chunk is not None:
             on_chunk(summary)
-    if summary is None:  # the state file already held every step asked for
-        summary = {**prev, "steps_asked": steps}
+    if saving is not None:
+        saving.result()
+    saver.shutdown()
     return summary
 
 
