@@ -1,7 +1,8 @@
 """Car and Doggo: what the MJX collision substitutions (and the default physics) change, and stability.
 
     python -m envs_mjx.fidelity_robots [--robots Car Doggo] [--steps 1000] [--out f.json]
-    python -m envs_mjx.fidelity_robots --stability [--envs CarGoal2 ...] [--batch 64] [--stab-steps 10000]
+    python -m envs_mjx.fidelity_robots --stability [--envs CarGoal2 ...] [--batch 64] [--stab-steps 10000] [--state f.npz]
+    python -m envs_mjx.fidelity_robots --stability --c-reference [--c-default] [--batch 64] [--stab-steps 1000]
 
 Compare mode. For each robot, from the same starts and with the same actions (piecewise-constant
 uniform [-1, 1], segments of 5-20 steps), four simulations of a Goal2 scene:
@@ -23,8 +24,11 @@ the MJX implementation. Layouts: "free" (every object parked 40 m away: only the
 robot-vase contact and with a vase moving faster than SG's 1e-4 m/s.
 
 Stability mode: `batch` envs x `steps` steps of uniform random actions per env, ended episodes
-reset in place (every 1000 steps); counts non-finite states and, for Doggo, the lowest and highest
-torso height and geoms below the floor.
+reset in place (every 1000 steps); counts non-finite states, and records the lowest and highest
+robot body height, the lowest robot-geom centre and the deepest robot-floor contact. `--state`
+saves the run after every chunk and goes on from it, so a run can span device sessions.
+`--c-reference` gives the same statistics from MuJoCo C at SG's settings and original geometry
+(`--c-default`: the env's physics and the MJX substitution), as the yardstick for the MJX figures.
 """
 
 from __future__ import annotations
