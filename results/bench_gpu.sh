@@ -35,8 +35,9 @@ for part in $PARTS; do
           --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_$tag.json" > "$OUT/goal2_$tag.log" 2>&1
         echo "goal2 $e rc $?"; grep "MuJoCo C one\|num_envs=" "$OUT/goal2_$tag.log"
       done ;;
-    rest)  # issue 3: the other six envs at the 80-env latency point
-      timeout 300 python3 -m envs_mjx.benchmark --envs PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2 \
+    rest)  # issue 3: the other six envs at the 80-env latency point (REST_ENVS, comma-separated;
+      # REST_CAP seconds: the six took more than 300 s on an H100, DoggoPush2 being cut off)
+      timeout ${REST_CAP:-300} python3 -m envs_mjx.benchmark --envs ${REST_ENVS:-PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2} \
         --sizes 80 --steps 20 --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_rest.json" > "$OUT/rest.log" 2>&1
       echo "rest rc $?"; tail -n 10 "$OUT/rest.log" ;;
     stability-start)  # issue 3: 64 envs x 10,000 random-action steps per env, the envs one after another
