@@ -1,10 +1,13 @@
 """Bring a device call's stability states home without ever stepping back.
 
     python results/stability_collect.py /work/.device/N [--into runs/stability]
+    python results/stability_collect.py --record envs_mjx/stability_gpu_h100.json --card "NVIDIA H100 80GB HBM3" \
+        --command "bash results/bench_gpu.sh stability-start; ..."
 
 A call returns `<env>.npz` (the state after its last chunk) and `stability.tgz` (JSONs and logs).
 Each env's files replace the local ones only if they hold more steps, so a call on a fresh machine
 that was not given the states, or an older result collected twice, cannot undo progress.
+`--record` writes the summary the repo keeps: each env's latest row, marked finished or partial.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import shutil
 import sys
 import tarfile
 import tempfile
+import time
 
 import numpy as np
 
@@ -53,11 +57,44 @@ def collect(src: pathlib.Path, into: pathlib.Path) -> list[str]:
     return lines
 
 
+def record(into: pathlib.Path, out: pathlib.Path, card: str, command: str) -> dict:
+    """The repo's summary of the run so far; an env without a row is an error, not a silent gap."""
+    runs, missing = [], []
+    for js in sorted(into.glob("*.json")):
+        rows = json.loads(js.read_text())
+        if not rows:
+            missing.append(js.stem)
+            continue
+        runs.append(rows[-1])
+    if missing or not runs:
+        sys.exit(f"{into}: no stability rows for {', '.join(missing) or 'any env'}")
+    done = all(r["steps_done"] >= r["steps_asked"] for r in runs)
+    summary = {"command": command, "card": card, "date": time.strftime("%Y-%m-%d"),
+               "finished": done,
+               "note": "every env reached its asked steps" if done else
+                       "partial: the states are kept in runs/stability and the run goes on from them",
+               "runs": runs}
+    out.write_text(json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("src", type=pathlib.Path, help="the call's files_at folder")
+    p.add_argument("src", type=pathlib.Path, nargs="?", help="the call's files_at folder")
     p.add_argument("--into", type=pathlib.Path, default=pathlib.Path("runs/stability"))
+    p.add_argument("--record", type=pathlib.Path, help="write the run's summary JSON here (no src needed)")
+    p.add_argument("--card", help="with --record: the GPU the run ran on, as nvidia-smi names it")
+    p.add_argument("--command", help="with --record: the commands that produced the run")
     a = p.parse_args()
+    if a.record:
+        if not (a.card and a.command):
+            p.error("--record needs --card and --command")
+        r = record(a.into, a.record, a.card, a.command)
+        print(f"{a.record}: {len(r['runs'])} envs, {'finished' if r['finished'] else 'partial'}")
+        if a.src is None:
+            return
+    if a.src is None:
+        p.error("give the call's files_at folder, or --record")
     if not a.src.is_dir():
         p.error(f"{a.src} is not a folder")
     if not list(a.src.glob("*.npz")):

@@ -1,6 +1,7 @@
 """results/stability_collect.py: a device call's stability states come home only if they are ahead."""
 
 import importlib.util
+import json
 import pathlib
 
 import jax
@@ -36,3 +37,16 @@ def test_a_corrupt_state_file_is_refused(tmp_path):
     (tmp_path / "call" / "CarGoal2.npz").write_bytes(b"not a zip")
     with pytest.raises(SystemExit, match="not a stability state file"):
         sc.collect(tmp_path / "call", tmp_path / "home")
+
+
+def test_record_marks_a_partial_run_and_refuses_an_empty_row(tmp_path):
+    home = tmp_path / "home"
+    home.mkdir()
+    row = {"env": "CarGoal2", "steps_done": 4000, "steps_asked": 10000, "nonfinite_env_steps": 0}
+    (home / "CarGoal2.json").write_text(json.dumps([dict(row, steps_done=250), row]))
+    r = sc.record(home, tmp_path / "s.json", "NVIDIA H100 80GB HBM3", "bench")
+    assert not r["finished"] and r["runs"] == [row]
+    assert json.loads((tmp_path / "s.json").read_text())["card"] == "NVIDIA H100 80GB HBM3"
+    (home / "DoggoGoal2.json").write_text("[]")
+    with pytest.raises(SystemExit, match="DoggoGoal2"):
+        sc.record(home, tmp_path / "s.json", "card", "bench")
