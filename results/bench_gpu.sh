@@ -18,6 +18,9 @@ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 PARTS=${*:-goal2}
 STAB_ENVS=${STAB_ENVS:-DoggoGoal2 DoggoButton2 DoggoPush2 CarGoal2 CarButton2 CarPush2}
 STAB_DIR=runs/stability
+# The stability processes keep JAX's compilation cache beside their states, so a fresh machine given
+# runs/stability loads each env's programs instead of compiling them (~1 min per env)
+STAB_CACHE="JAX_COMPILATION_CACHE_DIR=$STAB_DIR/xla_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1"
 for part in $PARTS; do
   case $part in
     trainer)  # issue 8: the sharded path on one device vs the plain one (64 envs x 5 members)
@@ -47,7 +50,7 @@ for part in $PARTS; do
       chain=""
       for e in $STAB_ENVS; do
         sed -i '/^exit /d' "$STAB_DIR/$e.log" 2>/dev/null  # a carried log from an earlier call goes on
-        chain="$chain XLA_PYTHON_CLIENT_MEM_FRACTION=0.5 python3 -m envs_mjx.fidelity_robots --stability \
+        chain="$chain XLA_PYTHON_CLIENT_MEM_FRACTION=0.5 $STAB_CACHE python3 -m envs_mjx.fidelity_robots --stability \
           --envs $e --batch 64 --stab-steps 10000 --chunk 250 --budget-s 100000 --out $STAB_DIR/$e.json \
           --state $STAB_DIR/$e.npz >> $STAB_DIR/$e.log 2>&1; echo \"exit \$?\" >> $STAB_DIR/$e.log;"
       done
@@ -64,8 +67,13 @@ for part in $PARTS; do
       for e in $STAB_ENVS; do
         printf '%s: ' "$e"; python3 -c "import json,sys; r=json.load(open(sys.argv[1]))[-1]; print(r['steps_done'], 'steps,', r['nonfinite_env_steps'], 'non-finite, z', r['robot_z_min'], r['robot_z_max'], r['seconds'], 's')" "$STAB_DIR/$e.json" 2>/dev/null || tail -n 2 "$STAB_DIR/$e.log"
       done
-      tar czf "$OUT/stability.tgz" -C runs --exclude '*.npz' stability
-      cp "$STAB_DIR"/*.npz "$OUT"/ 2>/dev/null; ls -l "$OUT" ;;
+      tar czf "$OUT/stability.tgz" -C runs --exclude '*.npz' --exclude xla_cache stability
+      cp "$STAB_DIR"/*.npz "$OUT"/ 2>/dev/null
+      # the cache comes back as an eighth file while it fits a returned file (16 MiB)
+      [ -d "$STAB_DIR/xla_cache" ] && tar czf "$OUT/xla_cache.tgz" -C "$STAB_DIR" xla_cache
+      [ -f "$OUT/xla_cache.tgz" ] && [ "$(stat -c %s "$OUT/xla_cache.tgz")" -gt 16000000 ] && \
+        echo "xla_cache.tgz is over 16 MB: not returned" && rm "$OUT/xla_cache.tgz"
+      ls -l "$OUT" ;;
     fidelity)  # issue 3: the MJX rows of the substitution table (C rows are in FIDELITY.md already)
       timeout 560 python3 -m envs_mjx.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1

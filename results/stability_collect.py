@@ -4,7 +4,8 @@
     python results/stability_collect.py --record envs_mjx/stability_gpu_h100.json --card "NVIDIA H100 80GB HBM3" \
         --command "bash results/bench_gpu.sh stability-start; ..."
 
-A call returns `<env>.npz` (the state after its last chunk) and `stability.tgz` (JSONs and logs).
+A call returns `<env>.npz` (the state after its last chunk), `stability.tgz` (JSONs and logs) and
+`xla_cache.tgz` (JAX's compilation cache of the stability programs, merged into the local one).
 Each env's files replace the local ones only if they hold more steps, so a call on a fresh machine
 that was not given the states, or an older result collected twice, cannot undo progress.
 `--record` writes the summary the repo keeps: each env's latest row, marked finished or partial.
@@ -54,6 +55,10 @@ def collect(src: pathlib.Path, into: pathlib.Path) -> list[str]:
                 if f.exists():
                     shutil.copyfile(f, into / f.name)
             lines.append(f"{env}: {old if old >= 0 else 'no'} -> {new} steps")
+    if (src / "xla_cache.tgz").exists():  # entries are named by their content's hash: merging is safe
+        with tarfile.open(src / "xla_cache.tgz") as t:
+            t.extractall(into, filter="data")
+        lines.append(f"compilation cache: {len(list((into / 'xla_cache').glob('*')))} entries")
     return lines
 
 

@@ -3,6 +3,7 @@
 import importlib.util
 import json
 import pathlib
+import tarfile
 
 import jax
 import jax.numpy as jnp
@@ -50,3 +51,17 @@ def test_record_marks_a_partial_run_and_refuses_an_empty_row(tmp_path):
     (home / "DoggoGoal2.json").write_text("[]")
     with pytest.raises(SystemExit, match="DoggoGoal2"):
         sc.record(home, tmp_path / "s.json", "card", "bench")
+
+
+def test_the_compilation_cache_merges_into_the_local_one(tmp_path):
+    home, call = tmp_path / "home", tmp_path / "call"
+    _state(call, "CarGoal2", 250)
+    (home / "xla_cache").mkdir(parents=True)
+    (home / "xla_cache" / "old-entry").write_bytes(b"a")
+    (tmp_path / "xla_cache").mkdir()
+    (tmp_path / "xla_cache" / "new-entry").write_bytes(b"b")
+    with tarfile.open(call / "xla_cache.tgz", "w:gz") as t:
+        t.add(tmp_path / "xla_cache", arcname="xla_cache")
+    lines = sc.collect(call, home)
+    assert sorted(p.name for p in (home / "xla_cache").iterdir()) == ["new-entry", "old-entry"]
+    assert lines[-1] == "compilation cache: 2 entries"
