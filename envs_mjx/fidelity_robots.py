@@ -460,6 +460,7 @@ def main():
     out = []
     if args.stability:
         def save(partial):  # after every chunk: a long run that is cut short keeps what it did
+            print(f"{partial['env']}: {partial['steps_done']} steps at {partial['seconds']} s", flush=True)
             if args.out:
                 with open(args.out, "w") as f:
                     json.dump(out + [partial], f, indent=1)

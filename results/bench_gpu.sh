@@ -68,7 +68,7 @@ for part in $PARTS; do
         printf '%s: ' "$e"; python3 -c "import json,sys; r=json.load(open(sys.argv[1]))[-1]; print(r['steps_done'], 'steps,', r['nonfinite_env_steps'], 'non-finite, z', r['robot_z_min'], r['robot_z_max'], r['seconds'], 's')" "$STAB_DIR/$e.json" 2>/dev/null || tail -n 2 "$STAB_DIR/$e.log"
       done
       tar czf "$OUT/stability.tgz" -C runs --exclude '*.npz' --exclude xla_cache stability
-      cp "$STAB_DIR"/*.npz "$OUT"/ 2>/dev/null
+      for e in $STAB_ENVS; do cp "$STAB_DIR/$e.npz" "$OUT"/ 2>/dev/null; done  # not a save's .tmp.npz
       # the cache comes back as an eighth file while it fits a returned file (16 MiB)
       [ -d "$STAB_DIR/xla_cache" ] && tar czf "$OUT/xla_cache.tgz" -C "$STAB_DIR" xla_cache
       [ -f "$OUT/xla_cache.tgz" ] && [ "$(stat -c %s "$OUT/xla_cache.tgz")" -gt 16000000 ] && \

@@ -44,7 +44,7 @@ def collect(src: pathlib.Path, into: pathlib.Path) -> list[str]:
         if (src / "stability.tgz").exists():
             with tarfile.open(src / "stability.tgz") as t:
                 t.extractall(tmp, filter="data")
-        for npz in sorted(src.glob("*.npz")):
+        for npz in sorted(p for p in src.glob("*.npz") if not p.name.endswith(".tmp.npz")):  # not a save cut short
             env, new, old = npz.stem, steps_in(npz), steps_in(into / npz.name)
             if new <= old:
                 lines.append(f"{env}: kept the local state ({old} steps; the call's has {new})")

@@ -28,6 +28,7 @@ def test_newer_states_replace_older_never_the_reverse(tmp_path):
     _state(home, "CarGoal2", 1500)
     _state(call, "CarGoal2", 250)     # a fresh machine that started over
     _state(call, "DoggoGoal2", 2000)  # new progress
+    (call / "DoggoGoal2.npz.tmp.npz").write_bytes(b"a save cut short")  # must be passed over
     lines = sc.collect(call, home)
     assert sc.steps_in(home / "CarGoal2.npz") == 1500 and sc.steps_in(home / "DoggoGoal2.npz") == 2000
     assert any("kept the local state" in x for x in lines)
