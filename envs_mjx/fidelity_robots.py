@@ -368,12 +368,14 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
         return jax.lax.scan(f, carry, jax.random.split(key, chunk))
 
     t0 = time.time()
-    state = jax.jit(venv.reset)(jax.random.PRNGKey(seed))  # (states, reset keys); raw keys, as the trainer uses
     run = jax.jit(run)
     stats, key, resumed_from, compile_s = fresh_stats(), jax.random.key(seed + 1), 0, None
-    if state_path and os.path.exists(state_path):
-        state, key, prev = load_run_state(state_path, state, name, batch)
+    first = jax.random.PRNGKey(seed)  # (states, reset keys) come from it; raw keys, as the trainer uses
+    if state_path and os.path.exists(state_path):  # the state's shapes suffice: no reset to compile
+        state, key, prev = load_run_state(state_path, jax.eval_shape(venv.reset, first), name, batch)
         stats, resumed_from = stats_of(prev), prev["steps_done"]
+    else:
+        state = jax.jit(venv.reset)(first)
     # the floor-contact statistics came after the first runs: a resumed older run counts them from here on
     pen_from = 0 if resumed_from == 0 else prev.get("floor_contact_counted_from_step", resumed_from)
     before, summary, saving = stats["seconds"], None, None
