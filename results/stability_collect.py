@@ -91,20 +91,19 @@ def main() -> None:
     p.add_argument("--card", help="with --record: the GPU the run ran on, as nvidia-smi names it")
     p.add_argument("--command", help="with --record: the commands that produced the run")
     a = p.parse_args()
+    if a.src is None and not a.record:
+        p.error("give the call's files_at folder, or --record")
+    if a.record and not (a.card and a.command):
+        p.error("--record needs --card and --command")
+    if a.src is not None:  # first the call's states, so a record written with them includes them
+        if not a.src.is_dir():
+            p.error(f"{a.src} is not a folder")
+        if not list(a.src.glob("*.npz")):
+            p.error(f"{a.src} holds no state files (<env>.npz)")
+        print("\n".join(collect(a.src, a.into)))
     if a.record:
-        if not (a.card and a.command):
-            p.error("--record needs --card and --command")
         r = record(a.into, a.record, a.card, a.command)
         print(f"{a.record}: {len(r['runs'])} envs, {'finished' if r['finished'] else 'partial'}")
-        if a.src is None:
-            return
-    if a.src is None:
-        p.error("give the call's files_at folder, or --record")
-    if not a.src.is_dir():
-        p.error(f"{a.src} is not a folder")
-    if not list(a.src.glob("*.npz")):
-        p.error(f"{a.src} holds no state files (<env>.npz)")
-    print("\n".join(collect(a.src, a.into)))
 
 
 if __name__ == "__main__":
