@@ -288,4 +288,3 @@ def test_stability_statistics_resume_where_they_stopped():
         assert again[k] == whole[k]
     for k in ("robot_z_min", "robot_z_max", "lowest_robot_geom_centre_z", "deepest_floor_contact_m"):
         assert again[k] == pytest.approx(whole[k], abs=1e-4)  # the summary rounds to 0.1 mm
-
