@@ -331,23 +331,14 @@ def load_run_state(path: str, carry, name: str, batch: int):
     return jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in saved]), key, summary
 
 
-def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float,
-              on_chunk=None, state_path: str | None = None) -> dict:
-    """Random actions on `batch` envs for `steps` agent steps: non-finite states, robot heights, speeds.
+def random_action_program(env, batch: int, chunk: int):
+    """(the batched env, a jitted `chunk`-step scan of uniform random actions) for the stability runs.
 
-    `on_chunk(summary)` gets the running summary after every chunk, so a run cut short by its
-    device call still leaves what it measured (the Car and Doggo take ~0.1 s per step on a GPU).
-    With `state_path` the run also saves its state after every chunk and, if the file exists,
-    goes on from it: 10,000 steps of the Car outlast a device session."""
-    if state_path and os.path.exists(state_path):
-        prev = saved_summary(state_path, name, batch)
-        if prev["steps_done"] >= steps:  # done in an earlier call: nothing to compile
-            return {**prev, "steps_asked": steps}
-    env = envs_mjx.make(name)
+    The scan returns per env-step: all-finite, robot body z, lowest robot-geom centre z, max |qvel|
+    and the deepest robot-floor contact distance (inf without one)."""
     body = env._robot_body
     floor, robot = robot_floor_geoms(env)
     robot_geoms, robot = np.nonzero(robot)[0], jnp.asarray(robot)
-
     venv = VectorEnv(env, batch)  # the trainer's batched env: ended episodes reset under one batch-level cond
 
     def run(carry, key):
@@ -367,8 +358,25 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
 
         return jax.lax.scan(f, carry, jax.random.split(key, chunk))
 
+    return venv, jax.jit(run)
+
+
+def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float,
+              on_chunk=None, state_path: str | None = None) -> dict:
+    """Random actions on `batch` envs for `steps` agent steps: non-finite states, robot heights, speeds.
+
+    `on_chunk(summary)` gets the running summary after every chunk, so a run cut short by its
+    device call still leaves what it measured (the Car and Doggo take ~0.1 s per step on a GPU).
+    With `state_path` the run also saves its state after every chunk and, if the file exists,
+    goes on from it: 10,000 steps of the Car outlast a device session."""
+    if state_path and os.path.exists(state_path):
+        prev = saved_summary(state_path, name, batch)
+        if prev["steps_done"] >= steps:  # done in an earlier call: nothing to compile
+            return {**prev, "steps_asked": steps}
+    env = envs_mjx.make(name)
+    venv, run = random_action_program(env, batch, chunk)
+
     t0 = time.time()
-    run = jax.jit(run)
     stats, key, resumed_from, compile_s = fresh_stats(), jax.random.key(seed + 1), 0, None
     first = jax.random.PRNGKey(seed)  # (states, reset keys) come from it; raw keys, as the trainer uses
     if state_path and os.path.exists(state_path):  # the state's shapes suffice: no reset to compile

@@ -2,16 +2,16 @@
 # The GPU measurements of issues 3 and 8, in parts run in the order given, each capped so a slow one
 # cannot take the others' time. JSONs and logs go to $OUT (copy them into the repo after).
 #   usage: bash results/bench_gpu.sh [part...]
-#   parts: trainer goal2 rest stability-start stability-wait fidelity (default: goal2; goal2
+#   parts: trainer goal2 rest stability-episodes stability-start stability-wait fidelity (default: goal2; goal2
 #   takes up to 540 s at the default GOAL2_CAP and rest up to 300 s, so give each its own call).
-#   A device call runs at most 600 s: give it parts that fit. The stability run outlasts a call (the
-#   culled Car takes 99 ms and the Doggo 57 ms per agent step at 80 envs on an H200, so 10,000
-#   steps take ~17 / ~10 min per env): stability-start detaches a chain that runs the envs (STAB_ENVS,
-#   default all six) one after another, each writing its JSON and state after every chunk; stability-wait (WAIT_S seconds, default 540) packs them
-#   into $OUT/stability.tgz, finished or not, with each env's state file ($OUT/<env>.npz) beside it.
-#   Later calls on the same warm machine repeat the wait. After each call, bring the states home
-#   with `python results/stability_collect.py <files_at>` (it keeps whichever state is ahead); on a
-#   fresh machine, carry runs/stability and stability-start goes on from the states there.
+#   A device call runs at most 600 s: give it parts that fit. The stability run outlasts a call and a
+#   session (the culled Car takes 76-99 ms and the Doggo 38-57 ms per agent step at 80 envs), so
+#   stability-episodes runs it as what it is, 640 whole 1000-step episodes per env, in blocks of
+#   STAB_BLOCK envs (default 192) that each fit a call: it reads envs_mjx/stability_gpu.json
+#   for what is done, runs the next blocks of STAB_ENVS in order until STAB_BUDGET s (default 500)
+#   and writes each finished block to $OUT/stability_blocks.jsonl. File them into the record with
+#   `python results/stability_collect.py --blocks <files_at>/stability_blocks.jsonl` before the next
+#   call. stability-start / stability-wait are the older continuous run from state files.
 set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
@@ -43,6 +43,12 @@ for part in $PARTS; do
       timeout ${REST_CAP:-300} python3 -m envs_mjx.benchmark --envs ${REST_ENVS:-PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2} \
         --sizes 80 --steps 20 --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_rest.json" > "$OUT/rest.log" 2>&1
       echo "rest rc $?"; tail -n 10 "$OUT/rest.log" ;;
+    stability-episodes)  # issue 3: blocks of whole episodes towards 640 per env (envs_mjx/stability_episodes.py)
+      JAX_COMPILATION_CACHE_DIR=.jax_cache_gpu JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1 \
+        timeout $(( ${STAB_BUDGET:-500} + 80 )) python3 -m envs_mjx.stability_episodes \
+        --record envs_mjx/stability_gpu.json --envs $STAB_ENVS --block ${STAB_BLOCK:-192} \
+        --budget-s ${STAB_BUDGET:-500} --out "$OUT/stability_blocks.jsonl" > "$OUT/stability_episodes.log" 2>&1
+      echo "stability-episodes rc $?"; grep -v "import warp\|import mujoco_warp" "$OUT/stability_episodes.log" | tail -n 20 ;;
     stability-start)  # issue 3: 64 envs x 10,000 random-action steps per env, the envs one after another
       # in one detached chain (six processes side by side ran ~10 % slower in all than one at a time,
       # H100, 2026-12-14), each going on from its state file if one is there
@@ -78,6 +84,6 @@ for part in $PARTS; do
       timeout 560 python3 -m envs_mjx.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1
       echo "fidelity rc $?"; tail -n 10 "$OUT/fidelity.log" ;;
-    *) echo "unknown part $part (parts: trainer goal2 rest stability-start stability-wait fidelity)" >&2; exit 2 ;;
+    *) echo "unknown part $part (parts: trainer goal2 rest stability-episodes stability-start stability-wait fidelity)" >&2; exit 2 ;;
   esac
 done

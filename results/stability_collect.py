@@ -1,7 +1,7 @@
 """Bring a device call's stability states home without ever stepping back.
 
     python results/stability_collect.py /work/.device/N [--into runs/stability]
-    python results/stability_collect.py --record envs_mjx/stability_gpu_h100.json --card "NVIDIA H100 80GB HBM3" \
+    python results/stability_collect.py --record envs_mjx/stability_gpu.json --card "NVIDIA H100 80GB HBM3" \
         --command "bash results/bench_gpu.sh stability-start; ..."
 
 A call returns `<env>.npz` (the state after its last chunk), `stability.tgz` (JSONs and logs) and
@@ -9,6 +9,11 @@ A call returns `<env>.npz` (the state after its last chunk), `stability.tgz` (JS
 Each env's files replace the local ones only if they hold more steps, so a call on a fresh machine
 that was not given the states, or an older result collected twice, cannot undo progress.
 `--record` writes the summary the repo keeps: each env's latest row, marked finished or partial.
+
+    python results/stability_collect.py --blocks <files_at>/stability_blocks.jsonl [--record-file envs_mjx/stability_gpu.json]
+
+files the episode blocks of `python -m envs_mjx.stability_episodes` into that record (a block seen
+before is refused, so nothing is counted twice) and rewrites its per-env totals.
 """
 
 from __future__ import annotations
@@ -73,14 +78,58 @@ def record(into: pathlib.Path, out: pathlib.Path, card: str, command: str) -> di
         runs.append(rows[-1])
     if missing or not runs:
         sys.exit(f"{into}: no stability rows for {', '.join(missing) or 'any env'}")
-    done = all(r["steps_done"] >= r["steps_asked"] for r in runs)
-    summary = {"command": command, "card": card, "date": time.strftime("%Y-%m-%d"),
-               "finished": done,
-               "note": "every env reached its asked steps" if done else
-                       "partial: the states are kept in runs/stability and the run goes on from them",
-               "runs": runs}
-    out.write_text(json.dumps(summary, indent=1) + "\n")
+    summary = {"command": command, "card": card, "date": time.strftime("%Y-%m-%d"), "runs": runs}
+    if out.exists():  # the episode blocks filed there stay
+        summary["blocks"] = json.loads(out.read_text()).get("blocks", [])
+    out.write_text(json.dumps(with_totals(summary), indent=1) + "\n")
     return summary
+
+
+RECORD = pathlib.Path("envs_mjx/stability_gpu.json")
+BLOCK_KEYS = ("env", "seed", "episodes", "steps_done", "nonfinite_env_steps", "robot_z_min", "device")
+
+
+def file_blocks(lines_path: pathlib.Path, record_path: pathlib.Path) -> dict:
+    """The record with the call's blocks added and its totals redone; it is written only if all is well."""
+    from envs_mjx import stability_episodes as se
+
+    try:
+        record = json.loads(record_path.read_text())
+    except (OSError, ValueError) as e:
+        sys.exit(f"{record_path}: cannot read the stability record ({e})")
+    try:
+        rows = [json.loads(x) for x in lines_path.read_text().splitlines() if x.strip()]
+    except (OSError, ValueError) as e:
+        sys.exit(f"{lines_path}: not a file of block summaries ({e})")
+    seen = {(b["env"], b["seed"]) for b in record.get("blocks", [])}
+    for r in rows:
+        missing = [k for k in BLOCK_KEYS if k not in r]
+        if missing or r["steps_done"] != se.EPISODE:
+            sys.exit(f"{lines_path}: a row that is not a whole-episode block ({missing or r['steps_done']})")
+        if r["env"] not in se.envs_mjx.ENV_NAMES or r["episodes"] < 1:
+            sys.exit(f"{lines_path}: a row of an unknown env or no episodes ({r['env']}, {r['episodes']})")
+        if (r["env"], r["seed"]) in seen:
+            sys.exit(f"{lines_path}: block {r['env']} seed {r['seed']} is in {record_path} already; nothing filed")
+        seen.add((r["env"], r["seed"]))
+    record["blocks"] = record.get("blocks", []) + rows
+    record_path.write_text(json.dumps(with_totals(record), indent=1) + "\n")
+    return record
+
+
+def with_totals(record: dict) -> dict:
+    """`record` with its per-env totals, finished flag and note redone from its rows and blocks."""
+    from envs_mjx import stability_episodes as se
+
+    blocks = record.setdefault("blocks", [])
+    envs = sorted({r["env"] for r in record.get("runs", [])} | {b["env"] for b in blocks})
+    record["totals"] = [se.combine(record, e) for e in envs]
+    record["finished"] = bool(envs) and all(t["episodes"] >= se.TARGET for t in record["totals"])
+    record["block_cards"] = sorted({b["device"] for b in blocks})
+    record["note"] = (f"64 envs x 10,000 steps = {se.TARGET} whole 1000-step episodes per env: 'runs' are the "
+                      "continuous state-file run's latest rows (their whole episodes count), 'blocks' the "
+                      "episode blocks of envs_mjx/stability_episodes.py, 'totals' both together"
+                      + ("" if record["finished"] else "; not finished"))
+    return record
 
 
 def main() -> None:
@@ -90,7 +139,15 @@ def main() -> None:
     p.add_argument("--record", type=pathlib.Path, help="write the run's summary JSON here (no src needed)")
     p.add_argument("--card", help="with --record: the GPU the run ran on, as nvidia-smi names it")
     p.add_argument("--command", help="with --record: the commands that produced the run")
+    p.add_argument("--blocks", type=pathlib.Path, help="a call's stability_blocks.jsonl, filed into --record-file")
+    p.add_argument("--record-file", type=pathlib.Path, default=RECORD)
     a = p.parse_args()
+    if a.blocks is not None:
+        r = file_blocks(a.blocks, a.record_file)
+        for t in r["totals"]:
+            print(f"{t['env']}: {t['episodes']} episodes, {t['nonfinite_env_steps']} non-finite, "
+                  f"z {t['robot_z_min']}-{t['robot_z_max']}, deepest floor contact {t['deepest_floor_contact_m']}")
+        return
     if a.src is None and not a.record:
         p.error("give the call's files_at folder, or --record")
     if a.record and not (a.card and a.command):

@@ -44,7 +44,7 @@ def test_a_corrupt_state_file_is_refused(tmp_path):
 def test_record_marks_a_partial_run_and_refuses_an_empty_row(tmp_path):
     home = tmp_path / "home"
     home.mkdir()
-    row = {"env": "CarGoal2", "steps_done": 4000, "steps_asked": 10000, "nonfinite_env_steps": 0}
+    row = {"env": "CarGoal2", "batch": 64, "steps_done": 4000, "steps_asked": 10000, "nonfinite_env_steps": 0}
     (home / "CarGoal2.json").write_text(json.dumps([dict(row, steps_done=250), row]))
     r = sc.record(home, tmp_path / "s.json", "NVIDIA H100 80GB HBM3", "bench")
     assert not r["finished"] and r["runs"] == [row]
@@ -66,3 +66,34 @@ def test_the_compilation_cache_merges_into_the_local_one(tmp_path):
     lines = sc.collect(call, home)
     assert sorted(p.name for p in (home / "xla_cache").iterdir()) == ["new-entry", "old-entry"]
     assert lines[-1] == "compilation cache: 2 entries"
+
+
+def _block(env, seed, episodes=192):
+    return {"env": env, "seed": seed, "episodes": episodes, "batch": episodes, "steps_done": 1000,
+            "nonfinite_env_steps": 0, "robot_z_min": 0.07, "robot_z_max": 0.25, "lowest_robot_geom_centre_z": 0.01,
+            "max_abs_qvel": 80.0, "deepest_floor_contact_m": -0.04, "device": "NVIDIA H100 80GB HBM3",
+            "env_steps_floor_contact_below": {"-0.01": 3}}
+
+
+def test_episode_blocks_are_filed_once_and_the_totals_follow(tmp_path):
+    rec, lines = tmp_path / "record.json", tmp_path / "stability_blocks.jsonl"
+    rec.write_text(json.dumps({"runs": [{"env": "DoggoGoal2", "batch": 64, "steps_done": 4000, "nonfinite_env_steps": 0,
+                                         "robot_z_min": 0.0674, "robot_z_max": 0.26}]}))
+    lines.write_text("".join(json.dumps(_block("DoggoGoal2", s)) + "\n" for s in (1000, 1001)))
+    r = sc.file_blocks(lines, rec)
+    assert [t["episodes"] for t in r["totals"]] == [256 + 384] and r["finished"]
+    assert json.loads(rec.read_text())["block_cards"] == ["NVIDIA H100 80GB HBM3"]
+    before = rec.read_text()
+    lines.write_text(json.dumps(_block("DoggoGoal2", 1001)) + "\n" + json.dumps(_block("CarGoal2", 1000)) + "\n")
+    with pytest.raises(SystemExit, match="seed 1001 is in"):
+        sc.file_blocks(lines, rec)  # a call's file filed twice counts nothing twice
+    lines.write_text(json.dumps({**_block("CarGoal2", 1000), "steps_done": 250}) + "\n")
+    with pytest.raises(SystemExit, match="not a whole-episode block"):
+        sc.file_blocks(lines, rec)
+    lines.write_text("{not json\n")
+    with pytest.raises(SystemExit, match="not a file of block summaries"):
+        sc.file_blocks(lines, rec)
+    assert rec.read_text() == before  # every refusal left the record as it was
+    lines.write_text(json.dumps(_block("CarGoal2", 1000)) + "\n")
+    r = sc.file_blocks(lines, rec)
+    assert not r["finished"] and {t["env"]: t["episodes"] for t in r["totals"]} == {"CarGoal2": 192, "DoggoGoal2": 640}
