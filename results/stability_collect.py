@@ -132,6 +132,22 @@ def with_totals(record: dict) -> dict:
     return record
 
 
+def markdown(record: dict) -> str:
+    """The record's totals as the table BENCHMARKS.md shows."""
+    head = ("| env | episodes (of 640) | env-steps | non-finite | body z min-max (m) | lowest robot-geom centre (m) "
+            "| max abs qvel | deepest floor contact (cm) | floor contacts > 1 cm / > 3 cm (env-steps counted) |\n"
+            "|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for t in record.get("totals", []):
+        n, below = t["floor_contact_env_steps_counted"], t["env_steps_floor_contact_below"]
+        share = (f"{100 * below['-0.01'] / n:.2f} % / {100 * below['-0.03'] / n:.3f} % ({n:,})" if n else "not counted")
+        deep = f"{-100 * t['deepest_floor_contact_m']:.2f}" if t["deepest_floor_contact_m"] is not None else "-"
+        rows.append(f"| {t['env']} | {t['episodes']} | {t['env_steps']:,} | {t['nonfinite_env_steps']} | "
+                    f"{t['robot_z_min']}-{t['robot_z_max']} | {t['lowest_robot_geom_centre_z']} | {t['max_abs_qvel']} | "
+                    f"{deep} | {share} |")
+    return "\n".join([head, *rows])
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("src", type=pathlib.Path, nargs="?", help="the call's files_at folder")
@@ -141,7 +157,14 @@ def main() -> None:
     p.add_argument("--command", help="with --record: the commands that produced the run")
     p.add_argument("--blocks", type=pathlib.Path, help="a call's stability_blocks.jsonl, filed into --record-file")
     p.add_argument("--record-file", type=pathlib.Path, default=RECORD)
+    p.add_argument("--table", action="store_true", help="print --record-file's totals as a markdown table")
     a = p.parse_args()
+    if a.table:
+        try:
+            print(markdown(with_totals(json.loads(a.record_file.read_text()))))
+        except (OSError, ValueError) as e:
+            sys.exit(f"{a.record_file}: cannot read the stability record ({e})")
+        return
     if a.blocks is not None:
         r = file_blocks(a.blocks, a.record_file)
         for t in r["totals"]:

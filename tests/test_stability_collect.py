@@ -72,7 +72,7 @@ def _block(env, seed, episodes=192):
     return {"env": env, "seed": seed, "episodes": episodes, "batch": episodes, "steps_done": 1000,
             "nonfinite_env_steps": 0, "robot_z_min": 0.07, "robot_z_max": 0.25, "lowest_robot_geom_centre_z": 0.01,
             "max_abs_qvel": 80.0, "deepest_floor_contact_m": -0.04, "device": "NVIDIA H100 80GB HBM3",
-            "env_steps_floor_contact_below": {"-0.01": 3}}
+            "env_steps_floor_contact_below": {"-0.01": 3000, "-0.03": 30}}
 
 
 def test_episode_blocks_are_filed_once_and_the_totals_follow(tmp_path):
@@ -97,3 +97,6 @@ def test_episode_blocks_are_filed_once_and_the_totals_follow(tmp_path):
     lines.write_text(json.dumps(_block("CarGoal2", 1000)) + "\n")
     r = sc.file_blocks(lines, rec)
     assert not r["finished"] and {t["env"]: t["episodes"] for t in r["totals"]} == {"CarGoal2": 192, "DoggoGoal2": 640}
+    table = sc.markdown(r).splitlines()
+    assert len(table) == 4 and table[2].startswith("| CarGoal2 | 192 | 192,000 | 0 | 0.07-0.25 |")
+    assert "1.56 % / 0.016 % (192,000)" in table[2] and "| 4.00 |" in table[2]  # 3,000 and 30 of 192,000
