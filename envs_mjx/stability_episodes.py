@@ -77,7 +77,9 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
             first_s = first_s if first_s is not None else round(time.time() - t0, 1)
             stats["steps_done"] += chunk
             stats = fold(stats, *out, seconds=time.time() - t0)
-        last_s = stats["seconds"]
+        n = episode // chunk  # the block's time without a compile in its first chunk
+        compiled = guess != last_s
+        last_s = (stats["seconds"] - first_s) * n / (n - 1) if compiled and n > 1 else stats["seconds"]
         on_block(stability_summary(name, env.physics.label(), size, episode, stats, {
             "seed": seed, "episodes": size, "first_chunk_s_incl_compile": first_s,
             "device": jax.devices()[0].device_kind}))
