@@ -30,7 +30,7 @@ TARGET = 640        # 64 envs x 10,000 steps
 SEED_BASE = 1000    # block k of an env resets from PRNGKey(SEED_BASE + k); the continuous run used 0
 # rough agent-steps/s at a few hundred envs (H100/H200, BENCHMARKS.md) and compile s, to decide
 # whether a first block still fits the budget; later blocks use the measured time of the last one
-RATE_GUESS = {"Point": 20_000.0, "Car": 1_000.0, "Doggo": 3_000.0}
+RATE_GUESS = {"Point": 20_000.0, "Car": 1_000.0, "Doggo": 2_300.0}
 COMPILE_GUESS_S = 60.0
 
 
@@ -63,8 +63,8 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
             print(f"{name}: block of {size} envs (seed {seed}) would end past the budget (~{guess:.0f} s): stopped",
                   flush=True)
             return
-        t0 = time.time()
-        if size not in programs:
+        t0, compiles = time.time(), size not in programs
+        if compiles:
             venv, run = random_action_program(env, size, chunk)
             programs[size] = (run, jax.jit(venv.reset))
         run, reset = programs[size]
@@ -78,8 +78,7 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
             stats["steps_done"] += chunk
             stats = fold(stats, *out, seconds=time.time() - t0)
         n = episode // chunk  # the block's time without a compile in its first chunk
-        compiled = guess != last_s
-        last_s = (stats["seconds"] - first_s) * n / (n - 1) if compiled and n > 1 else stats["seconds"]
+        last_s = (stats["seconds"] - first_s) * n / (n - 1) if compiles and n > 1 else stats["seconds"]
         on_block(stability_summary(name, env.physics.label(), size, episode, stats, {
             "seed": seed, "episodes": size, "first_chunk_s_incl_compile": first_s,
             "device": jax.devices()[0].device_kind}))
