@@ -2,7 +2,7 @@
 # The GPU measurements of issues 3 and 8, in parts run in the order given, each capped so a slow one
 # cannot take the others' time. JSONs and logs go to $OUT (copy them into the repo after).
 #   usage: bash results/bench_gpu.sh [part...]
-#   parts: trainer goal2 rest stability-episodes stability-start stability-wait fidelity (default: goal2; goal2
+#   parts: trainer goal2 rest stability-episodes fidelity (default: goal2; goal2
 #   takes up to 540 s at the default GOAL2_CAP and rest up to 300 s, so give each its own call).
 #   A device call runs at most 600 s: give it parts that fit. The stability run outlasts a call and a
 #   session (the culled Car takes 76-99 ms and the Doggo 38-57 ms per agent step at 80 envs), so
@@ -11,16 +11,12 @@
 #   for what is done, runs the next blocks of STAB_ENVS in order until STAB_BUDGET s (default 500)
 #   and writes each finished block to $OUT/stability_blocks.jsonl. File them into the record with
 #   `python results/stability_collect.py --blocks <files_at>/stability_blocks.jsonl` before the next
-#   call. stability-start / stability-wait are the older continuous run from state files.
+#   call.
 set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 PARTS=${*:-goal2}
 STAB_ENVS=${STAB_ENVS:-DoggoGoal2 DoggoButton2 DoggoPush2 CarGoal2 CarButton2 CarPush2}
-STAB_DIR=runs/stability
-# The stability processes keep JAX's compilation cache beside their states, so a fresh machine given
-# runs/stability loads each env's programs instead of compiling them (~1 min per env)
-STAB_CACHE="JAX_COMPILATION_CACHE_DIR=$STAB_DIR/xla_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1"
 for part in $PARTS; do
   case $part in
     trainer)  # issue 8: the sharded path on one device vs the plain one (64 envs x 5 members)
@@ -49,41 +45,10 @@ for part in $PARTS; do
         --record envs_mjx/stability_gpu.json --envs $STAB_ENVS --block ${STAB_BLOCK:-192} \
         --budget-s ${STAB_BUDGET:-500} --out "$OUT/stability_blocks.jsonl" > "$OUT/stability_episodes.log" 2>&1
       echo "stability-episodes rc $?"; grep -v "import warp\|import mujoco_warp" "$OUT/stability_episodes.log" | tail -n 20 ;;
-    stability-start)  # issue 3: 64 envs x 10,000 random-action steps per env, the envs one after another
-      # in one detached chain (six processes side by side ran ~10 % slower in all than one at a time,
-      # H100, 2026-12-14), each going on from its state file if one is there
-      mkdir -p "$STAB_DIR"
-      chain=""
-      for e in $STAB_ENVS; do
-        sed -i '/^exit /d' "$STAB_DIR/$e.log" 2>/dev/null  # a carried log from an earlier call goes on
-        chain="$chain XLA_PYTHON_CLIENT_MEM_FRACTION=0.5 $STAB_CACHE python3 -m envs_mjx.fidelity_robots --stability \
-          --envs $e --batch 64 --stab-steps 10000 --chunk 250 --budget-s 100000 --out $STAB_DIR/$e.json \
-          --state $STAB_DIR/$e.npz >> $STAB_DIR/$e.log 2>&1; echo \"exit \$?\" >> $STAB_DIR/$e.log;"
-      done
-      setsid bash -c "$chain" < /dev/null > /dev/null 2>&1 &
-      echo "stability started: $STAB_ENVS" ;;
-    stability-wait)  # issue 3: wait for the detached stability runs, then pack their JSONs and logs
-      end=$(( $(date +%s) + ${WAIT_S:-540} ))
-      while [ "$(date +%s)" -lt "$end" ]; do
-        left=0
-        for e in $STAB_ENVS; do grep -q "^exit " "$STAB_DIR/$e.log" 2>/dev/null || left=$((left + 1)); done
-        [ "$left" -eq 0 ] && break
-        sleep 15
-      done
-      for e in $STAB_ENVS; do
-        printf '%s: ' "$e"; python3 -c "import json,sys; r=json.load(open(sys.argv[1]))[-1]; print(r['steps_done'], 'steps,', r['nonfinite_env_steps'], 'non-finite, z', r['robot_z_min'], r['robot_z_max'], r['seconds'], 's')" "$STAB_DIR/$e.json" 2>/dev/null || tail -n 2 "$STAB_DIR/$e.log"
-      done
-      tar czf "$OUT/stability.tgz" -C runs --exclude '*.npz' --exclude xla_cache stability
-      for e in $STAB_ENVS; do cp "$STAB_DIR/$e.npz" "$OUT"/ 2>/dev/null; done  # not a save's .tmp.npz
-      # the cache comes back as an eighth file while it fits a returned file (16 MiB)
-      [ -d "$STAB_DIR/xla_cache" ] && tar czf "$OUT/xla_cache.tgz" -C "$STAB_DIR" xla_cache
-      [ -f "$OUT/xla_cache.tgz" ] && [ "$(stat -c %s "$OUT/xla_cache.tgz")" -gt 16000000 ] && \
-        echo "xla_cache.tgz is over 16 MB: not returned" && rm "$OUT/xla_cache.tgz"
-      ls -l "$OUT" ;;
     fidelity)  # issue 3: the MJX rows of the substitution table (C rows are in FIDELITY.md already)
       timeout 560 python3 -m envs_mjx.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1
       echo "fidelity rc $?"; tail -n 10 "$OUT/fidelity.log" ;;
-    *) echo "unknown part $part (parts: trainer goal2 rest stability-episodes stability-start stability-wait fidelity)" >&2; exit 2 ;;
+    *) echo "unknown part $part (parts: trainer goal2 rest stability-episodes fidelity)" >&2; exit 2 ;;
   esac
 done
