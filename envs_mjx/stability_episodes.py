@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 
@@ -28,6 +27,10 @@ from envs_mjx.fidelity_robots import PEN_EDGES, _np, fold, fresh_stats, random_a
 EPISODE = 1000      # agent steps per episode (SG's num_steps)
 TARGET = 640        # 64 envs x 10,000 steps
 SEED_BASE = 1000    # block k of an env resets from PRNGKey(SEED_BASE + k); the continuous run used 0
+# its actions come from key(ACTION_OFFSET + seed), a root no block's reset uses. (The first three
+# blocks filed, DoggoGoal2 1000-1001 and DoggoButton2 1000, drew them from seed + 1, the next
+# block's reset root; their rows have no "action_seed".)
+ACTION_OFFSET = 1_000_000
 # rough agent-steps/s at a few hundred envs (H100/H200, BENCHMARKS.md) and compile s, to decide
 # whether a first block still fits the budget; later blocks use the measured time of the last one
 RATE_GUESS = {"Point": 20_000.0, "Car": 1_000.0, "Doggo": 2_300.0}
@@ -69,7 +72,7 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
             programs[size] = (run, jax.jit(venv.reset))
         run, reset = programs[size]
         state = reset(jax.random.PRNGKey(seed))
-        key, stats, first_s = jax.random.key(seed + 1), fresh_stats(), None
+        key, stats, first_s = jax.random.key(ACTION_OFFSET + seed), fresh_stats(), None
         while stats["steps_done"] < episode:
             key, sub = jax.random.split(key)
             state, out = run(state, sub)
@@ -80,7 +83,7 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
         n = episode // chunk  # the block's time without a compile in its first chunk
         last_s = (stats["seconds"] - first_s) * n / (n - 1) if compiles and n > 1 else stats["seconds"]
         on_block(stability_summary(name, env.physics.label(), size, episode, stats, {
-            "seed": seed, "episodes": size, "first_chunk_s_incl_compile": first_s,
+            "seed": seed, "action_seed": ACTION_OFFSET + seed, "episodes": size, "first_chunk_s_incl_compile": first_s,
             "device": jax.devices()[0].device_kind}))
 
 

@@ -1,5 +1,5 @@
 """The stability run as whole episodes (envs_mjx/stability_episodes.py): the equivalence it rests on,
-and its bookkeeping. PointGoal2 with 10-step episodes keeps the compiled parts cheap."""
+and its bookkeeping. PointGoal2 with 5-step episodes keeps the compiled parts cheap."""
 
 import json
 import time
@@ -10,10 +10,10 @@ import pytest
 
 import envs_mjx
 from envs_mjx import stability_episodes as se
-from envs_mjx.vector import VectorEnv
+from envs_mjx.fidelity_robots import random_action_program
 
 
-def _short(steps: int = 10):
+def _short(steps: int):
     env = envs_mjx.make("PointGoal2")
     env.episode_length = steps
     return env
@@ -21,34 +21,39 @@ def _short(steps: int = 10):
 
 def test_an_ended_episode_restarts_exactly_as_a_fresh_reset():
     """64 envs x 10,000 steps = 640 episodes only if nothing outlives a reset: the state after the
-    auto-reset must equal, bit for bit, a fresh reset from the same keys."""
+    auto-reset must equal a fresh reset from the same keys: integers and keys exactly, floats to
+    float32 rounding (the two are different compiled programs, so XLA may round a few matrix
+    entries differently: ~6e-8 seen), far below anything an old episode could leave behind.
+    (The same compiled program as the next test's blocks: 2 envs, 5-step episodes, 5-step chunks.)"""
     env = _short(5)
-    venv = VectorEnv(env, 2)
-    step = jax.jit(venv.step)
+    venv, run = random_action_program(env, 2, 5)
     state, keys = jax.jit(venv.reset)(jax.random.PRNGKey(3))
-    for t in range(5):
-        before = keys
-        state, keys = step(state, jax.random.uniform(jax.random.key(t), (2, env.action_size), minval=-1, maxval=1),
-                           keys)
-    fresh = jax.jit(jax.vmap(env.reset))(jax.vmap(jax.random.split)(before)[:, 0])
-    assert not np.array_equal(np.asarray(state.info["final_obs"]), np.asarray(state.obs))  # it did reset
-    for name, a, b in ((n, getattr(state, n), getattr(fresh, n)) for n in ("data", "obs", "info")):
+    (after, _), _ = run((state, keys), jax.random.key(7))  # the 5th step ends both episodes
+    fresh = jax.jit(jax.vmap(env.reset))(jax.vmap(jax.random.split)(keys)[:, 0])  # keys unused until then
+    assert not np.array_equal(np.asarray(after.info["final_obs"]), np.asarray(after.obs))  # it did reset
+    for name in ("data", "obs", "info"):
+        a, b = getattr(after, name), getattr(fresh, name)
         if name == "info":
             a = {k: v for k, v in a.items() if k != "final_obs"}
         la, lb = jax.tree_util.tree_leaves_with_path(a), jax.tree_util.tree_leaves(b)
         assert len(la) == len(lb), name
         for (path, x), y in zip(la, lb):
-            np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=f"{name}{jax.tree_util.keystr(path)}")
+            x, y, where = np.asarray(x), np.asarray(y), f"{name}{jax.tree_util.keystr(path)}"
+            if np.issubdtype(x.dtype, np.floating):
+                np.testing.assert_allclose(x, y, rtol=0, atol=1e-6, err_msg=where)
+            else:
+                np.testing.assert_array_equal(x, y, err_msg=where)
 
 
 def test_blocks_run_whole_episodes_with_their_seeds_and_stop_at_the_budget():
     rows = []
-    se.run_blocks("PointGoal2", [2, 2], [1000, 1001], 5, time.time() + 1e6, rows.append, env=_short())
-    assert [(r["seed"], r["episodes"], r["steps_done"], r["batch"]) for r in rows] == [(1000, 2, 10, 2), (1001, 2, 10, 2)]
+    se.run_blocks("PointGoal2", [2, 2], [1000, 1001], 5, time.time() + 1e6, rows.append, env=_short(5))
+    assert [(r["seed"], r["episodes"], r["steps_done"], r["batch"]) for r in rows] == [(1000, 2, 5, 2), (1001, 2, 5, 2)]
+    assert [r["action_seed"] for r in rows] == [se.ACTION_OFFSET + 1000, se.ACTION_OFFSET + 1001]
     assert all(r["nonfinite_env_steps"] == 0 and r["robot_z_min"] > 0 for r in rows)
     assert rows[0]["robot_z_min"] != rows[1]["robot_z_min"] or rows[0]["max_abs_qvel"] != rows[1]["max_abs_qvel"]
     late = []
-    se.run_blocks("PointGoal2", [2], [1002], 5, time.time() + 1.0, late.append, env=_short())
+    se.run_blocks("PointGoal2", [2], [1002], 5, time.time() + 1.0, late.append, env=_short(5))
     assert late == []  # predicted past the deadline: not started
 
 
