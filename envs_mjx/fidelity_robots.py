@@ -361,6 +361,14 @@ def random_action_program(env, batch: int, chunk: int):
     return venv, jax.jit(run)
 
 
+def run_chunk(run, state, key: jax.Array, stats: dict, chunk: int, clock):
+    """One `chunk` of a `random_action_program` run folded into `stats`; `clock()` gives its seconds."""
+    key, sub = jax.random.split(key)
+    state, out = run(state, sub)
+    stats = fold({**stats, "steps_done": stats["steps_done"] + chunk}, *map(_np, out), seconds=clock())
+    return state, key, stats
+
+
 def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float,
               on_chunk=None, state_path: str | None = None) -> dict:
     """Random actions on `batch` envs for `steps` agent steps: non-finite states, robot heights, speeds.
@@ -389,13 +397,9 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
     before, summary, saving = stats["seconds"], None, None
     saver = concurrent.futures.ThreadPoolExecutor(1)  # a state file is ~30 MiB: write it while the next chunk runs
     while stats["steps_done"] < steps and (time.time() - t0 < budget_s or summary is None):
-        key, sub = jax.random.split(key)
-        state, out = run(state, sub)
-        out = map(_np, out)
+        state, key, stats = run_chunk(run, state, key, stats, chunk, lambda: before + time.time() - t0)
         if compile_s is None:
             compile_s = round(time.time() - t0, 1)
-        stats["steps_done"] += chunk
-        stats = fold(stats, *out, seconds=before + time.time() - t0)
         summary = stability_summary(name, env.physics.label(), batch, steps, stats, {
             "floor_contact_counted_from_step": pen_from, "first_chunk_s_incl_compile": compile_s,
             "resumed_from_step": resumed_from, "device": str(jax.devices()[0])})

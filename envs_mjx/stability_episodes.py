@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 import envs_mjx
-from envs_mjx.fidelity_robots import PEN_EDGES, _np, fold, fresh_stats, random_action_program, stability_summary
+from envs_mjx.fidelity_robots import PEN_EDGES, fresh_stats, random_action_program, run_chunk, stability_summary
 
 EPISODE = 1000      # agent steps per episode (SG's num_steps)
 TARGET = 640        # 64 envs x 10,000 steps
@@ -42,13 +42,13 @@ def continuous_episodes(row: dict) -> int:
     return row["batch"] * (row["steps_done"] // EPISODE)
 
 
-def episodes_done(record: dict, env: str) -> int:
-    cont = sum(continuous_episodes(r) for r in record.get("runs", []) if r["env"] == env)
-    return cont + sum(b["episodes"] for b in record.get("blocks", []) if b["env"] == env)
-
-
 def blocks_of(record: dict, env: str) -> list[dict]:
     return [b for b in record.get("blocks", []) if b["env"] == env]
+
+
+def episodes_done(record: dict, env: str) -> int:
+    cont = sum(continuous_episodes(r) for r in record.get("runs", []) if r["env"] == env)
+    return cont + sum(b["episodes"] for b in blocks_of(record, env))
 
 
 def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadline: float, on_block,
@@ -74,12 +74,8 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
         state = reset(jax.random.PRNGKey(seed))
         key, stats, first_s = jax.random.key(ACTION_OFFSET + seed), fresh_stats(), None
         while stats["steps_done"] < episode:
-            key, sub = jax.random.split(key)
-            state, out = run(state, sub)
-            out = list(map(_np, out))
+            state, key, stats = run_chunk(run, state, key, stats, chunk, lambda: time.time() - t0)
             first_s = first_s if first_s is not None else round(time.time() - t0, 1)
-            stats["steps_done"] += chunk
-            stats = fold(stats, *out, seconds=time.time() - t0)
         n = episode // chunk  # the block's time without a compile in its first chunk
         last_s = (stats["seconds"] - first_s) * n / (n - 1) if compiles and n > 1 else stats["seconds"]
         on_block(stability_summary(name, env.physics.label(), size, episode, stats, {

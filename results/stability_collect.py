@@ -15,6 +15,7 @@ import json
 import pathlib
 import sys
 
+import envs_mjx
 from envs_mjx import stability_episodes as se
 
 RECORD = pathlib.Path("envs_mjx/stability_gpu.json")
@@ -36,7 +37,7 @@ def file_blocks(lines_path: pathlib.Path, record_path: pathlib.Path) -> dict:
         missing = [k for k in BLOCK_KEYS if k not in r]
         if missing or r["steps_done"] != se.EPISODE:
             sys.exit(f"{lines_path}: a row that is not a whole-episode block ({missing or r['steps_done']})")
-        if r["env"] not in se.envs_mjx.ENV_NAMES or r["episodes"] < 1:
+        if r["env"] not in envs_mjx.ENV_NAMES or r["episodes"] < 1:
             sys.exit(f"{lines_path}: a row of an unknown env or no episodes ({r['env']}, {r['episodes']})")
         if (r["env"], r["seed"]) in seen:
             sys.exit(f"{lines_path}: block {r['env']} seed {r['seed']} is in {record_path} already; nothing filed")
