@@ -40,11 +40,22 @@ for part in $PARTS; do
         --sizes 80 --steps 20 --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_rest.json" > "$OUT/rest.log" 2>&1
       echo "rest rc $?"; tail -n 10 "$OUT/rest.log" ;;
     stability-episodes)  # issue 3: blocks of whole episodes towards 640 per env (envs_mjx/stability_episodes.py)
+      # The compiled programs travel between calls: a carried .gpu_cache/jax_cache_gpu.tgz (the last
+      # call's $OUT file, copied here) spares a machine of the same card the ~60-85 s compile per env,
+      # and this call's cache goes back the same way (a 16 MiB file at most comes back from $OUT).
+      [ -f .gpu_cache/jax_cache_gpu.tgz ] && tar xzf .gpu_cache/jax_cache_gpu.tgz && \
+        echo "compile cache carried in: $(ls .jax_cache_gpu | wc -l) programs"
       JAX_COMPILATION_CACHE_DIR=.jax_cache_gpu JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1 \
         timeout $(( ${STAB_BUDGET:-500} + 80 )) python3 -m envs_mjx.stability_episodes \
         --record envs_mjx/stability_gpu.json --envs $STAB_ENVS --block ${STAB_BLOCK:-192} \
         --budget-s ${STAB_BUDGET:-500} --out "$OUT/stability_blocks.jsonl" > "$OUT/stability_episodes.log" 2>&1
-      echo "stability-episodes rc $?"; grep -v "import warp\|import mujoco_warp" "$OUT/stability_episodes.log" | tail -n 20 ;;
+      echo "stability-episodes rc $?"; grep -v "import warp\|import mujoco_warp" "$OUT/stability_episodes.log" | tail -n 20
+      if [ -d .jax_cache_gpu ]; then
+        tar czf "$OUT/jax_cache_gpu.tgz" .jax_cache_gpu
+        if [ "$(stat -c %s "$OUT/jax_cache_gpu.tgz")" -gt 16000000 ]; then
+          rm "$OUT/jax_cache_gpu.tgz"; echo "compile cache over 16 MB: not sent back"
+        else echo "compile cache sent back: $(ls .jax_cache_gpu | wc -l) programs"; fi
+      fi ;;
     fidelity)  # issue 3: the MJX rows of the substitution table (C rows are in FIDELITY.md already)
       timeout 560 python3 -m envs_mjx.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1
