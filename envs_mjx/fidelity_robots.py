@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -361,6 +362,15 @@ def random_action_program(env, batch: int, chunk: int):
     return venv, jax.jit(run)
 
 
+@functools.lru_cache(maxsize=4)
+def _named_program(name: str, batch: int, chunk: int):
+    """(env, batched env, its jitted reset, the chunk program) of a default-physics env, built once per
+    process: a run resumed in the same process (or the resume test) compiles nothing twice."""
+    env = envs_mjx.make(name)
+    venv, run = random_action_program(env, batch, chunk)
+    return env, venv, jax.jit(venv.reset), run
+
+
 def run_chunk(run, state, key: jax.Array, stats: dict, chunk: int, clock):
     """One `chunk` of a `random_action_program` run folded into `stats`; `clock()` gives its seconds."""
     key, sub = jax.random.split(key)
@@ -381,8 +391,7 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
         prev = saved_summary(state_path, name, batch)
         if prev["steps_done"] >= steps:  # done in an earlier call: nothing to compile
             return {**prev, "steps_asked": steps}
-    env = envs_mjx.make(name)
-    venv, run = random_action_program(env, batch, chunk)
+    env, venv, reset, run = _named_program(name, batch, chunk)
 
     t0 = time.time()
     stats, key, resumed_from, compile_s = fresh_stats(), jax.random.key(seed + 1), 0, None
@@ -391,7 +400,7 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
         state, key, prev = load_run_state(state_path, jax.eval_shape(venv.reset, first), name, batch)
         stats, resumed_from = stats_of(prev), prev["steps_done"]
     else:
-        state = jax.jit(venv.reset)(first)
+        state = reset(first)
     # the floor-contact statistics came after the first runs: a resumed older run counts them from here on
     pen_from = 0 if resumed_from == 0 else prev.get("floor_contact_counted_from_step", resumed_from)
     before, summary, saving = stats["seconds"], None, None
