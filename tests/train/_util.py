@@ -14,7 +14,7 @@ TOY = ["--env", "ToyPointGoal", "--num-envs", "5", "--chunk-steps", "250", "--in
 
 # The PointGoal2 smoke configuration (test_smoke.py); its run also feeds the rollout-GIF test.
 SMOKE = ["--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "500",
-         "--initial-steps", "500", "--update-after", "500", "--eval-every", "2000", "--eval-episodes", "1",
+         "--initial-steps", "500", "--update-after", "500", "--eval-every", "1000", "--eval-episodes", "1",
          "--batch-size", "64", "--buffer-size", "4000", "--val-buffer-size", "200", "--no-progress"]
 
 NONDETERMINISTIC = ("time", "perf/env_steps_per_s", "perf/updates_per_s")

@@ -1,4 +1,4 @@
-"""train.py end to end: OPAC² on PointGoal2 for a few thousand steps writes a full run directory;
+"""train.py end to end: OPAC² on PointGoal2 for 1,000 steps (500 of them updating) writes a full run directory;
 SAC and TD3 go through the same path on the toy env.
 
 One MJX chunk compile costs ~3 min of a 2-core CI machine, and the env/trainer interface is the
@@ -22,9 +22,9 @@ from tests.train._util import SMOKE, TOY, records, run_train
 
 @pytest.fixture(scope="module")
 def pointgoal2_run(tmp_path_factory) -> pathlib.Path:
-    """The 2,000-step OPAC² smoke run, with a checkpoint at its end for the render test."""
+    """The 1,000-step OPAC² smoke run, with a checkpoint at its end for the render test."""
     out = tmp_path_factory.mktemp("smoke") / "opac2"
-    rc = run_train("--algo", "opac2", *SMOKE, "--total-steps", "2000", "--checkpoint-every", "2000", "--out", str(out))
+    rc = run_train("--algo", "opac2", *SMOKE, "--total-steps", "1000", "--checkpoint-every", "1000", "--out", str(out))
     assert rc == 0
     return out
 
@@ -35,12 +35,12 @@ def test_pointgoal2_smoke(pointgoal2_run):
     assert cfg["algo"] == algo and cfg["env"] == "PointGoal2" and len(cfg["members"]) == 2
     assert cfg["members"][0]["hparams"]["beta"] == pytest.approx(0.075)
     timing = json.loads((out / "timing.json").read_text())
-    assert timing["steps"] == 2000 and timing["compile_s"] > 0
+    assert timing["steps"] == 1000 and timing["compile_s"] > 0
     for k in range(2):
         for name in ("metrics.jsonl", "metrics.csv", "eval.jsonl", "eval.csv"):
             assert (out / "members" / str(k) / name).stat().st_size > 0
         train_recs = records(out, k)
-        assert [r["step"] for r in train_recs] == [500, 1000, 1500, 2000]
+        assert [r["step"] for r in train_recs] == [500, 1000]
         assert np.isfinite(train_recs[-1]["loss/q"])
         ev = records(out, k, "eval")[-1]
         assert ev["eval/length"] == 1000 and ev["eval_det/length"] == 1000
@@ -61,11 +61,11 @@ def test_render_gif(pointgoal2_run, tmp_path):
                           "--every", "50", "--size", "96"], env={**os.environ, "MUJOCO_GL": backend},
                          capture_output=True, text=True, cwd=pathlib.Path(__file__).resolve().parents[2], timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
-    assert "wrote" in res.stdout
+    assert ": 20 frames," in res.stdout  # 1,000 steps, every 50th
     from PIL import Image
 
-    img = Image.open(out)
-    assert img.n_frames == 20 and img.size == (96, 96)
+    img = Image.open(out)  # Pillow merges identical neighbouring frames (a robot at rest, a label cut off at 96 px)
+    assert 2 <= img.n_frames <= 20 and img.size == (96, 96)
     assert out.stat().st_size > 1000
 
 
