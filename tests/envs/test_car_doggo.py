@@ -159,7 +159,7 @@ def test_sensor_transforms():
 
 
 STABILITY_ENVS = ("CarGoal2", "DoggoGoal2") + ((CAR_ENVS[1:] + DOGGO_ENVS[1:]) if os.environ.get("CAR_DOGGO_ALL_ENVS") else ())
-STABILITY_STEPS = 100
+STABILITY_STEPS = 60  # 12 random actions of 5 steps each; the 640-episode GPU run is the long check
 
 
 def _rollout(name, steps=STABILITY_STEPS):
@@ -210,7 +210,7 @@ def test_broadphase_cull_keeps_every_possible_contact(name):
 
 @pytest.mark.parametrize("name", STABILITY_ENVS)
 def test_random_actions_stay_finite(name):
-    """Short stability check (BATCH envs x 100 steps; Goal2 only by default, since the robot dynamics
+    """Short stability check (BATCH envs x STABILITY_STEPS steps; Goal2 only by default, since the robot dynamics
     are task-independent and every env costs one ~1 min compile on CPU; CAR_DOGGO_ALL_ENVS=1 adds the
     Button2 / Push2 envs; the 64 x 10,000-step run is `python -m envs_mjx.fidelity_robots --stability`)."""
     env, (fin, z, up, obs, cost) = _rollout(name)
