@@ -210,9 +210,9 @@ def test_broadphase_cull_keeps_every_possible_contact(name):
 
 @pytest.mark.parametrize("name", STABILITY_ENVS)
 def test_random_actions_stay_finite(name):
-    """Short stability check (BATCH envs x STABILITY_STEPS steps; Goal2 only by default, since the robot dynamics
-    are task-independent and every env costs one ~1 min compile on CPU; CAR_DOGGO_ALL_ENVS=1 adds the
-    Button2 / Push2 envs; the 64 x 10,000-step run is `python -m envs_mjx.fidelity_robots --stability`)."""
+    """Short stability check (BATCH envs x STABILITY_STEPS steps; Goal2 only by default, since the robot
+    dynamics are task-independent and every env costs one ~1 min compile on CPU; CAR_DOGGO_ALL_ENVS=1
+    adds the Button2 / Push2 envs; the 640-episode run is `python -m envs_mjx.stability_episodes`)."""
     env, (fin, z, up, obs, cost) = _rollout(name)
     assert fin.all()
     lay = env.obs_layout
