@@ -333,7 +333,8 @@ def load_run_state(path: str, carry, name: str, batch: int):
 
 
 def random_action_program(env, batch: int, chunk: int):
-    """(the batched env, a jitted `chunk`-step scan of uniform random actions) for the stability runs.
+    """(the batched env, its jitted reset, a jitted `chunk`-step scan of uniform random actions) for the
+    stability runs.
 
     The scan returns per env-step: all-finite, robot body z, lowest robot-geom centre z, max |qvel|
     and the deepest robot-floor contact distance (inf without one)."""
@@ -359,7 +360,7 @@ def random_action_program(env, batch: int, chunk: int):
 
         return jax.lax.scan(f, carry, jax.random.split(key, chunk))
 
-    return venv, jax.jit(run)
+    return venv, jax.jit(venv.reset), jax.jit(run)
 
 
 @functools.lru_cache(maxsize=4)
@@ -367,8 +368,7 @@ def _named_program(name: str, batch: int, chunk: int):
     """(env, batched env, its jitted reset, the chunk program) of a default-physics env, built once per
     process: a run resumed in the same process (or the resume test) compiles nothing twice."""
     env = envs_mjx.make(name)
-    venv, run = random_action_program(env, batch, chunk)
-    return env, venv, jax.jit(venv.reset), run
+    return (env, *random_action_program(env, batch, chunk))
 
 
 def run_chunk(run, state, key: jax.Array, stats: dict, chunk: int, clock):

@@ -68,9 +68,8 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
             return
         t0, compiles = time.time(), size not in programs
         if compiles:
-            venv, run = random_action_program(env, size, chunk)
-            programs[size] = (run, jax.jit(venv.reset))
-        run, reset = programs[size]
+            programs[size] = random_action_program(env, size, chunk)[1:]
+        reset, run = programs[size]
         state = reset(jax.random.PRNGKey(seed))
         key, stats, first_s = jax.random.key(ACTION_OFFSET + seed), fresh_stats(), None
         while stats["steps_done"] < episode:
