@@ -66,6 +66,11 @@ def test_render_gif(pointgoal2_run, tmp_path):
 
     img = Image.open(out)  # Pillow merges identical neighbouring frames (a robot at rest, a label cut off at 96 px)
     assert 2 <= img.n_frames <= 20 and img.size == (96, 96)
+    shown = []  # ... and adds up their durations: all 20 frames of 50 steps x 20 ms are still there
+    for i in range(img.n_frames):
+        img.seek(i)
+        shown.append(img.info["duration"])
+    assert sum(shown) == 20 * 1000
     assert out.stat().st_size > 1000
 
 
