@@ -42,7 +42,7 @@ for part in $PARTS; do
     stability-episodes)  # issue 3: blocks of whole episodes towards 640 per env (envs_mjx/stability_episodes.py)
       # The compiled programs travel between calls: a carried .gpu_cache/jax_cache_gpu.tgz (the last
       # call's $OUT file, copied here) spares a machine of the same card the ~60-85 s compile per env,
-      # and this call's cache goes back the same way (a 16 MiB file at most comes back from $OUT).
+      # and this call's cache goes back the same way (a 16 MB file at most comes back from $OUT).
       [ -f .gpu_cache/jax_cache_gpu.tgz ] && tar xzf .gpu_cache/jax_cache_gpu.tgz && \
         echo "compile cache carried in: $(ls .jax_cache_gpu | wc -l) programs"
       JAX_COMPILATION_CACHE_DIR=.jax_cache_gpu JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1 \
