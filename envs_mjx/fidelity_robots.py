@@ -333,7 +333,7 @@ def load_run_state(path: str, carry, name: str, batch: int):
 
 
 def random_action_program(env, batch: int, chunk: int):
-    """(the batched env, its jitted reset, a jitted `chunk`-step scan of uniform random actions) for the
+    """(the batched env's jitted reset, a jitted `chunk`-step scan of uniform random actions) for the
     stability runs.
 
     The scan returns per env-step: all-finite, robot body z, lowest robot-geom centre z, max |qvel|
@@ -360,12 +360,12 @@ def random_action_program(env, batch: int, chunk: int):
 
         return jax.lax.scan(f, carry, jax.random.split(key, chunk))
 
-    return venv, jax.jit(venv.reset), jax.jit(run)
+    return jax.jit(venv.reset), jax.jit(run)
 
 
 @functools.lru_cache(maxsize=4)
 def _named_program(name: str, batch: int, chunk: int):
-    """(env, batched env, its jitted reset, the chunk program) of a default-physics env, built once per
+    """(env, its batched env's jitted reset, the chunk program) of a default-physics env, built once per
     process: a run resumed in the same process (or the resume test) compiles nothing twice."""
     env = envs_mjx.make(name)
     return (env, *random_action_program(env, batch, chunk))
@@ -391,13 +391,13 @@ def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s
         prev = saved_summary(state_path, name, batch)
         if prev["steps_done"] >= steps:  # done in an earlier call: nothing to compile
             return {**prev, "steps_asked": steps}
-    env, venv, reset, run = _named_program(name, batch, chunk)
+    env, reset, run = _named_program(name, batch, chunk)
 
     t0 = time.time()
     stats, key, resumed_from, compile_s = fresh_stats(), jax.random.key(seed + 1), 0, None
     first = jax.random.PRNGKey(seed)  # (states, reset keys) come from it; raw keys, as the trainer uses
     if state_path and os.path.exists(state_path):  # the state's shapes suffice: no reset to compile
-        state, key, prev = load_run_state(state_path, jax.eval_shape(venv.reset, first), name, batch)
+        state, key, prev = load_run_state(state_path, jax.eval_shape(reset, first), name, batch)
         stats, resumed_from = stats_of(prev), prev["steps_done"]
     else:
         state = reset(first)

@@ -68,7 +68,7 @@ def run_blocks(name: str, sizes: list[int], seeds: list[int], chunk: int, deadli
             return
         t0, compiles = time.time(), size not in programs
         if compiles:
-            programs[size] = random_action_program(env, size, chunk)[1:]
+            programs[size] = random_action_program(env, size, chunk)
         reset, run = programs[size]
         state = reset(jax.random.PRNGKey(seed))
         key, stats, first_s = jax.random.key(ACTION_OFFSET + seed), fresh_stats(), None

@@ -26,7 +26,7 @@ def test_an_ended_episode_restarts_exactly_as_a_fresh_reset():
     entries differently: ~6e-8 seen), far below anything an old episode could leave behind.
     (The same compiled program as the next test's blocks: 2 envs, 5-step episodes, 5-step chunks.)"""
     env = _short(5)
-    _, reset, run = random_action_program(env, 2, 5)
+    reset, run = random_action_program(env, 2, 5)
     state, keys = reset(jax.random.PRNGKey(3))
     (after, _), _ = run((state, keys), jax.random.key(7))  # the 5th step ends both episodes
     fresh = jax.jit(jax.vmap(env.reset))(jax.vmap(jax.random.split)(keys)[:, 0])  # keys unused until then
