@@ -62,15 +62,12 @@ def test_render_gif(pointgoal2_run, tmp_path):
                          capture_output=True, text=True, cwd=pathlib.Path(__file__).resolve().parents[2], timeout=900)
     assert res.returncode == 0, res.stderr[-2000:]
     assert ": 20 frames," in res.stdout  # 1,000 steps, every 50th
-    from PIL import Image
+    from PIL import Image, ImageSequence
 
     img = Image.open(out)  # Pillow merges identical neighbouring frames (a robot at rest, a label cut off at 96 px)
     assert 2 <= img.n_frames <= 20 and img.size == (96, 96)
-    shown = []  # ... and adds up their durations: all 20 frames of 50 steps x 20 ms are still there
-    for i in range(img.n_frames):
-        img.seek(i)
-        shown.append(img.info["duration"])
-    assert sum(shown) == 20 * 1000
+    # ... and adds up their durations: all 20 frames of 50 steps x 20 ms are still there
+    assert sum(frame.info["duration"] for frame in ImageSequence.Iterator(img)) == 20 * 1000
     assert out.stat().st_size > 1000
 
 
