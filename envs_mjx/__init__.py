@@ -36,15 +36,17 @@ def _robot(name: str):
     return {"Point": POINT, "Car": CAR, "Doggo": DOGGO}[name]
 
 
-def make(name: str, preset: str = "default", **options: Any) -> Env:
+def make(name: str, preset: str = "default", nworld: int = 1, **options: Any) -> Env:
     """Builds a named env.
 
     `preset`: "default" (the robot's original split, Point 0.002 s x 10, with pruned contacts,
     condim 3, Newton 2/4; Car: Newton 12/12, Doggo: 8/8, both condim 6 with an exact broadphase
     cull, see `Robot.solver`), "fast" (timestep >= 0.005 s, Point 0.005 x 4) or "faithful" (SG's
     settings; MuJoCo C only for scenes MJX cannot collide). `options` are `Physics` fields
-    (timestep, substeps, solver, ...) applied on top, or `physics=Physics(...)`. FIDELITY.md gives
-    what each changes."""
+    (timestep, substeps, solver, impl="jax"|"warp"|"auto", ...) applied on top, or
+    `physics=Physics(...)`. `nworld` is how many envs one vmapped call steps: MuJoCo Warp sizes its
+    shared contact pool for that many (an undersized pool is reported as `physics_overflow`).
+    FIDELITY.md gives what each setting changes."""
     if name not in ENV_NAMES:
         raise ValueError(f"unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}")
     if name not in BUILT:
@@ -54,7 +56,7 @@ def make(name: str, preset: str = "default", **options: Any) -> Env:
     robot_name = next(r for r in ROBOTS if name.startswith(r))
     physics = options.pop("physics", None) or Physics.preset(preset)
     physics = physics.replace(**options) if options else physics
-    return NavigationEnv(_robot(robot_name), _task(name[len(robot_name):], robot_name), physics)
+    return NavigationEnv(_robot(robot_name), _task(name[len(robot_name):], robot_name), physics, nworld=nworld)
 
 
 __all__ = ["make", "ENV_NAMES", "Env", "State", "AutoReset", "Physics"]

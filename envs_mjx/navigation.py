@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from envs_mjx import engine as engines
 from envs_mjx import layout as lay
 from envs_mjx import scene
 from envs_mjx.env import Env, State
@@ -26,18 +27,6 @@ def contacts_of(data) -> "mjx.Contact":
     """The contact slots (moved under `_impl` in mjx >= 3.3.3)."""
     impl = getattr(data, "_impl", None)
     return impl.contact if impl is not None and hasattr(impl, "contact") else data.contact
-
-
-def _integrate(model, data):
-    """The integration half of mjx.step (mjx.step = forward + this)."""
-    from mujoco.mjx._src import forward as fwd  # no public integrate-only entry point in mjx 3.17
-    from mujoco.mjx._src.types import IntegratorType
-
-    if model.opt.integrator == IntegratorType.EULER:
-        return fwd.euler(model, data)
-    if model.opt.integrator == IntegratorType.IMPLICITFAST:
-        return fwd.implicit(model, data)
-    raise NotImplementedError(f"integrator {model.opt.integrator}")
 
 
 _OBS_DIM = {"hinge_pos": 2, "ballquat": 9}  # SG's observed sizes where they differ from the raw sensor
@@ -68,16 +57,21 @@ def _sg_sensor(kind: str, x: jax.Array) -> jax.Array:
 class NavigationEnv(Env):
     """`reset`, `reset_to` and `step` are pure; all episode state is in `State`."""
 
-    def __init__(self, robot: Robot, task: Task, physics: Physics | None = None):
+    def __init__(self, robot: Robot, task: Task, physics: Physics | None = None, nworld: int = 1):
         self.robot, self.task = robot, task
         self.physics = (physics or Physics()).resolve(robot)  # None split -> the robot's original
+        if nworld < 1:
+            raise ValueError(f"nworld must be >= 1, got {nworld}")
         if abs(self.physics.timestep * self.physics.substeps - robot.control_dt) > 1e-9:
             raise ValueError(f"timestep * substeps must be {robot.control_dt} s for {robot.name}")
         self.name = robot.name + task.name
         self.mj_model: mujoco.MjModel = scene.build_model(robot, task, self.physics)
         task.bind(self.mj_model, self.physics)
-        self.model = mjx.put_model(self.mj_model)
-        self._data0 = mjx.make_data(self.model)
+        self.physics = self.physics.sized(self.mj_model)
+        self.nworld = int(nworld)
+        self.engine = engines.make_engine(self.physics.impl, self.mj_model,
+                                          self.physics.naconmax * self.nworld, self.physics.njmax)
+        self.model = self.engine.model
         self._robot_body = scene.body_id(self.mj_model, "robot")
         self._robot_mask, self._labels = self._contact_tables()
         self._sensors, self._sensor_kind = {}, {}
@@ -95,10 +89,10 @@ class NavigationEnv(Env):
             start += sizes[k]
         self._obs_size = start
 
-    def _contact_tables(self):
+    def _contact_tables(self) -> tuple[jax.Array, jax.Array]:
+        """Per geom: is it the robot's (SG: every robot geom but the floor), and its cost label."""
         m = self.mj_model
-        robot = np.zeros(m.ngeom, bool)
-        robot[np.isin(m.geom_bodyid, self._robot_subtree())] = True  # SG: every robot geom but the floor
+        robot = np.isin(m.geom_bodyid, self._robot_subtree())
         labels = np.zeros(m.ngeom, np.int32)
         for name, lab in self.task.contact_labels().items():
             labels[scene.geom_ids(m, [name])] = lab
@@ -139,35 +133,24 @@ class NavigationEnv(Env):
     def reset_to(self, key: jax.Array, layout: Mapping[str, jax.Array]) -> State:
         layout = {k: jnp.asarray(v) for k, v in layout.items()}
         layout = {k: (v.astype(jnp.float32) if jnp.issubdtype(v.dtype, jnp.floating) else v) for k, v in layout.items()}
-        d0 = self._data0
+        d0 = self.engine.full(self.engine.initial())
         qpos = self.robot.place(jnp.asarray(self.mj_model.qpos0, jnp.float32), layout["robot"], layout["robot_yaw"])
         qpos, mocap_pos, mocap_quat = self.task.place(qpos, d0.mocap_pos, d0.mocap_quat, layout)
         data = d0.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
-        data = mjx.forward(self.model, data)
+        data = self.engine.forward(data)
         frame = self._frame(data)
         info = self.task.init_info(frame, layout)
         info.update(steps=jnp.int32(0), key=key)
         zero = jnp.float32(0.0)
-        metrics = {"goal_met": zero, **{t: zero for t in self.task.cost_terms}}
-        return State(data=data, obs=self._obs(frame, info), reward=zero, cost=zero, done=zero, truncated=zero,
+        metrics = {"goal_met": zero, "physics_overflow": zero, **{t: zero for t in self.task.cost_terms}}
+        return State(data=self.engine.carried(data), obs=self._obs(frame, info), reward=zero, cost=zero, done=zero, truncated=zero,
                      info=info, metrics=metrics)
 
     def step(self, state: State, action: jax.Array) -> State:
         info = dict(state.info)
         ctrl = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)  # every ctrlrange is [-1, 1]
-        data = state.data.replace(ctrl=ctrl)
-
-        n = self.physics.substeps
-
-        def substep(i, d):
-            # n mj_steps then SG's final mj_forward, written as n + 1 forwards so the compiled
-            # program holds one copy of forward (the loop index is never batched, so cond stays lazy).
-            live = i < n
-            d = jax.lax.cond(live, lambda x: self.task.before_substep(x, info), lambda x: x, d)
-            d = mjx.forward(self.model, d)
-            return jax.lax.cond(live, lambda x: _integrate(self.model, x), lambda x: x, d)
-
-        data = jax.lax.fori_loop(0, n + 1, substep, data)  # ends with sensors/contacts of the final state
+        data = self.engine.full(state.data).replace(ctrl=ctrl)
+        data = self.engine.substeps(data, self.physics.substeps, lambda d: self.task.before_substep(d, info))
         frame = self._frame(data)
 
         dense, goal_met, info = self.task.reward(frame, info)
@@ -182,19 +165,15 @@ class NavigationEnv(Env):
         failed = goal_met & ~ok  # SG: ResamplingError ends the episode
         steps = info.pop("steps") + 1
         info.update(steps=steps, key=key)
-        metrics = {"goal_met": goal_met.astype(jnp.float32), **costs}
-        return State(data=data, obs=self._obs(frame, info), reward=reward.astype(jnp.float32), cost=cost,
+        metrics = {"goal_met": goal_met.astype(jnp.float32),
+                   "physics_overflow": self.engine.overflow(data).astype(jnp.float32), **costs}
+        return State(data=self.engine.carried(data), obs=self._obs(frame, info), reward=reward.astype(jnp.float32), cost=cost,
                      done=failed.astype(jnp.float32),
                      truncated=(steps >= self.episode_length).astype(jnp.float32), info=info, metrics=metrics)
 
     # --- helpers -----------------------------------------------------------------------------
     def _frame(self, data) -> Frame:
-        c = contacts_of(data)
-        g1, g2 = c.geom[:, 0], c.geom[:, 1]
-        r1, r2 = self._robot_mask[g1], self._robot_mask[g2]
-        other = jnp.where(r1, self._labels[g2], self._labels[g1])
-        hit = (c.dist < 0) & (r1 ^ r2)
-        counts = jax.ops.segment_sum(hit.astype(jnp.float32), other, num_segments=self.task.num_labels)
+        counts = self.engine.robot_contacts(data, self._robot_mask, self._labels, self.task.num_labels)
         return Frame(data=data, robot_xpos=data.xpos[self._robot_body], robot_xmat=data.xmat[self._robot_body],
                      contacts=counts)
 

@@ -19,6 +19,7 @@ import dataclasses
 from typing import Any
 
 import mujoco
+import numpy as np
 
 # Solver settings used where neither the options nor the robot (`Robot.solver`) give one.
 SOLVER_DEFAULTS = {"iterations": 2, "ls_iterations": 4, "condim": 3, "max_geom_pairs": -1}
@@ -51,6 +52,12 @@ class Physics:
     # robot's default (`Robot.solver`); -1 off.
     max_geom_pairs: int | None = None
     eulerdamp: bool = True  # MuJoCo default: implicit joint damping in Euler
+    # Engine: "jax" (MJX's JAX engine), "warp" (MuJoCo Warp, `pip install -e '.[warp]'`) or "auto"
+    # (warp on a CUDA GPU where warp-lang imports, else jax); resolved by `resolve`.
+    impl: str = "jax"
+    # Warp buffers: contacts and constraint rows per world; None: sized from the scene (`warp_sizes`).
+    naconmax: int | None = None
+    njmax: int | None = None
     fast: bool = False  # resolve None timestep/substeps to the fast split instead of the original
 
     @staticmethod
@@ -101,13 +108,19 @@ class Physics:
             n = max(1, int(round(period / ts)))
         solver = {**SOLVER_DEFAULTS, **dict(getattr(robot, "solver", ()))}
         fill = {k: v for k, v in solver.items() if getattr(self, k) is None}
-        return self.replace(timestep=float(ts), substeps=int(n), **fill)
+        return self.replace(timestep=float(ts), substeps=int(n), impl=resolve_impl(self.impl), **fill)
+
+    def sized(self, model: mujoco.MjModel) -> "Physics":
+        """Fills `naconmax` / `njmax` left at None from the compiled scene (`warp_sizes`)."""
+        contacts, rows = warp_sizes(model, self.condim if self.prune else 6)
+        return self.replace(naconmax=self.naconmax or contacts, njmax=self.njmax or rows)
 
     def label(self) -> str:
         split = f"{self.timestep:g}x{self.substeps}" if self.resolved else ("fast split" if self.fast else "original split")
         cont = f"pruned condim {self.condim}" if self.prune else "all contacts condim 6"
         cull = f" cull {self.max_geom_pairs}" if (self.max_geom_pairs or 0) > 0 else ""
-        return f"{split} {self.solver} {self.iterations}/{self.ls_iterations} {self.integrator} {cont}{cull}"
+        return (f"{self.impl} {split} {self.solver} {self.iterations}/{self.ls_iterations} {self.integrator} "
+                f"{cont}{cull}")
 
     def apply(self, spec: mujoco.MjSpec) -> None:
         """Write the solver options into an MjSpec (the split must be resolved)."""
@@ -124,6 +137,27 @@ class Physics:
         }[self.integrator]
         if not self.eulerdamp:
             opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+
+
+def warp_sizes(model: mujoco.MjModel, condim: int) -> tuple[int, int]:
+    """Contacts and constraint rows per world that hold any reachable configuration of the scene.
+
+    A body resting on the floor makes at most 4 contacts with it (box faces) and each free or robot
+    body can touch a few neighbours; 8 contacts per body that can move, plus 16, is several times
+    what MuJoCo C reports in the worst measured episodes. Rows: a pyramidal contact of dimension
+    condim takes 2 (condim - 1) rows (1 when frictionless), plus every joint limit and equality row."""
+    moving = int(np.sum(model.body_dofnum > 0)) + int(model.nmocap)
+    contacts = 8 * moving + 16
+    per_contact = 1 if condim == 1 else 2 * (condim - 1)
+    rows = contacts * per_contact + int(model.njnt) + 6 * int(model.neq)
+    return contacts, rows
+
+
+def resolve_impl(impl: str) -> str:
+    """'jax', 'warp' or 'auto' -> the engine that runs (see `envs_mjx.engine.resolve_impl`)."""
+    from envs_mjx.engine import resolve_impl as resolve
+
+    return resolve(impl)
 
 
 def parse_options(text: str) -> dict[str, Any]:
