@@ -1,7 +1,7 @@
 """Safety Gym level-2 navigation tasks as pure-functional MJX environments.
 
     env = envs_mjx.make("PointGoal2")            # physics options: see envs_mjx.physics.Physics
-    env = envs_mjx.make("PointGoal2", preset="fast")   # 0.005 s x 4: faster, drift in FIDELITY.md
+    env = envs_mjx.make("PointGoal2", preset="fast")   # 0.005 s x 4: faster, drift in docs/fidelity.md
     state = env.reset(jax.random.key(0)); state = env.step(state, action)
 """
 
@@ -43,7 +43,7 @@ def make(name: str, preset: str = "default", **options: Any) -> Env:
     condim 3, Newton 2/4; Car: Newton 12/12, Doggo: 8/8, both condim 6 with an exact broadphase
     cull, see `Robot.solver`), "fast" (timestep >= 0.005 s, Point 0.005 x 4) or "faithful" (SG's
     settings; MuJoCo C only for scenes MJX cannot collide). `options` are `Physics` fields
-    (timestep, substeps, solver, ...) applied on top, or `physics=Physics(...)`. FIDELITY.md gives
+    (timestep, substeps, solver, ...) applied on top, or `physics=Physics(...)`. docs/fidelity.md gives
     what each changes."""
     if name not in ENV_NAMES:
         raise ValueError(f"unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}")

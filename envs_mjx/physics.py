@@ -2,15 +2,15 @@
 
 Default ("faithful first"): each robot's ORIGINAL integration split (Point 0.002 s x 10, Car
 0.004 x 10, Doggo 0.01 x 10: `timestep=None, substeps=None` is resolved per robot by `resolve`),
-with the MJX engineering that FIDELITY.md shows leaves the measured quantities unchanged (explicit
+with the MJX engineering that docs/fidelity.md shows leaves the measured quantities unchanged (explicit
 contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations). Solver settings
 left at None resolve per robot (`Robot.solver`): condim 6 with Newton 12/12 for the Car and 8/8 for the
-Doggo (FIDELITY.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX),
+Doggo (docs/fidelity.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX),
 and an MJX broadphase cull (`max_geom_pairs` 16 / 24) that keeps every pair able to touch.
 
 `preset="fast"` (`make(name, preset="fast")`, or `Physics.preset("fast")`) keeps all of that but
 integrates with timesteps of at least 0.005 s (Point 0.005 x 4): ~2.5x fewer substeps, at the
-trajectory drift measured in FIDELITY.md (it fails the 2 cm / 0.05 rad conformance trajectory test).
+trajectory drift measured in docs/fidelity.md (it fails the 2 cm / 0.05 rad conformance trajectory test).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ PRESETS = ("default", "fast", "faithful")
 
 @dataclasses.dataclass(frozen=True)
 class Physics:
-    """How the control period is simulated. Defaults are justified in FIDELITY.md.
+    """How the control period is simulated. Defaults are justified in docs/fidelity.md.
 
     `timestep * substeps` must equal the robot's control period; `None` means the robot's original
     value (see `resolve`). `prune` replaces MuJoCo's default all-against-all contacts with the
@@ -47,7 +47,7 @@ class Physics:
     prune: bool = True  # explicit contact pairs only (SG: False)
     vase_vase: bool = False  # keep vase-vase pairs when pruning (SG has them)
     # MJX broadphase cull: each collision group keeps its k nearest pairs by bounding-sphere distance.
-    # Exact while no group has more than k overlapping bounding spheres (FIDELITY.md). None: the
+    # Exact while no group has more than k overlapping bounding spheres (docs/fidelity.md). None: the
     # robot's default (`Robot.solver`); -1 off.
     max_geom_pairs: int | None = None
     eulerdamp: bool = True  # MuJoCo default: implicit joint damping in Euler

@@ -59,7 +59,7 @@ class TrainConfig:
     """Env steps per member (paper: 5M)."""
     num_envs: int = 64
     """Parallel envs per member; each iteration then runs num_envs × utd updates. See
-    opac2_jax/BENCHMARKS.md for the speed/staleness trade-off behind this default."""
+    docs/performance.md for the speed/staleness trade-off behind this default."""
     utd: int = 1
     """Gradient updates per env step (the paper's ratio is 1)."""
     batch_size: int = 256
@@ -119,7 +119,7 @@ class TrainConfig:
     """TD3 exploration noise (default 0.1)."""
     target_entropy: Optional[str] = None
     """Target entropy of the α update (default -|A|)."""
-    # Static variant switches (issue 6): they change the program, so they are not vmapped.
+    # Static variant switches: they change the program, so they are not vmapped.
     num_q: Optional[int] = None
     """Q networks for SAC/TD3 (default 2, clipped double Q; 1 turns it off)."""
     variant: str = "default"

@@ -7,8 +7,8 @@ default reference is the closest published substitute: Safety Gym's own characte
 **unconstrained PPO** (10M env steps for Point/Car, 100M for Doggo).
 
 Source: openai/safety-gym @ f31042f2f9ee61b9034dd6a416955972911544f5, file
-``safety_gym/bench/characteristic_scores.json`` (README "Comparing Algorithms"), as transcribed in
-``/work/shared/docs/safety_gym_level2_spec.md`` §11.2. Ret = final-policy mean episode return,
+``safety_gym/bench/characteristic_scores.json`` (README "Comparing Algorithms"), as transcribed in the level-2
+spec (§11.2). Ret = final-policy mean episode return,
 Cost = final-policy mean episode cost, CostRate = training cost rate (cost per env step).
 """
 

@@ -90,7 +90,7 @@ class ToyPointGoal(Env):
 
 
 # The hyperparameters that learn this task in a CPU budget (the learning tests and
-# opac2_jax.num_envs_study). The paper's (lr 1e-4, γ 0.99) need far more updates; α starts at 0.1
+# studies.trainer.num_envs_study). The paper's (lr 1e-4, γ 0.99) need far more updates; α starts at 0.1
 # because with α = 1 the entropy term dominates these ~1-per-step rewards for too long.
 TOY_BETA = 0.1
 

@@ -24,7 +24,9 @@ except ModuleNotFoundError:  # Python 3.10
 
 from opac2_jax.config import ConfigError, TrainConfig, validate
 
-DEFAULT_THROUGHPUT = pathlib.Path(__file__).resolve().parents[1] / "opac2_jax" / "throughput.json"
+ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run from a checkout
+# Measured env-steps/s per member, {algo: {env: sps}}: data, so it lives under results/ (studies/trainer).
+DEFAULT_THROUGHPUT = ROOT / "results" / "trainer" / "throughput.json"
 # Keys a sweep may set: every TrainConfig field except the run-directory plumbing.
 ALLOWED = {f.name for f in dataclasses.fields(TrainConfig)} - {"out", "resume", "overwrite", "progress"}
 
@@ -170,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
         if st == "done":
             print(f"skip (done): {r.name}")
             continue
-        cmd = [sys.executable, str(pathlib.Path(__file__).resolve().parents[1] / "train.py")]
+        cmd = [sys.executable, str(ROOT / "train.py")]
         cmd += (["--resume", str(run_dir)] if st == "partial" else r.args(run_dir)) + extra
         print(("resume: " if st == "partial" else "run: ") + " ".join(cmd), flush=True)
         rc = subprocess.call(cmd)

@@ -31,9 +31,9 @@ CAR = Robot(
     # resting vases (spurious vase-velocity cost on 99.7 % of steps). With condim-6 pairs, 8/8 is
     # enough in the CarGoal2 scene, but the Button2/Push2 scenes (gremlins, buttons, the box in the
     # same global solve) need 12/12 to reproduce SG's own settings in MuJoCo C (0.33 cm vs 5.4 cm
-    # at 8/8; 16/16 and 32/32 identical to 12/12). See FIDELITY.md (Car and Doggo).
+    # at 8/8; 16/16 and 32/32 identical to 12/12). See docs/fidelity.md (Car and Doggo).
     # MJX keeps the 16 nearest pairs of each collision group (e.g. 16 of the 70 chassis-box/vase
     # pairs): at most 9 ever have overlapping bounding spheres in the three Car scenes, so no contact
-    # is lost, and the constraint rows of CarGoal2 fall from 3,570 to 1,410 (FIDELITY.md, broadphase cull).
+    # is lost, and the constraint rows of CarGoal2 fall from 3,570 to 1,410 (docs/fidelity.md, broadphase cull).
     solver=(("iterations", 12), ("ls_iterations", 12), ("condim", 6), ("max_geom_pairs", 16)),
 )

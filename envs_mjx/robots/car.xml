@@ -2,7 +2,7 @@
      joint, carried by two driven wheels (hinges about the body x axis, torque motors clipped at
      |0.02| N m) and an undriven ball-joint caster. Units: metres, kg (density 5), radians.
 
-     MJX substitution (FIDELITY.md, "Car and Doggo"): MJX has no cylinder-box collider. The wheel cylinders
+     MJX substitution (docs/fidelity.md, "Car and Doggo"): MJX has no cylinder-box collider. The wheel cylinders
      keep every pair MJX supports (floor, spheres, capsules); against boxes (vases, gremlins, the
      push box) each wheel is represented by `left_proxy` / `right_proxy`, a box bounding the wheel
      cylinder (massless, contype = conaffinity = 0 here, so it never collides in MuJoCo's default

@@ -26,9 +26,9 @@ DOGGO = Robot(
     proxies=tuple((g, f"{g}_proxy") for g in TORSO),
     # At Newton 2/4 / condim 3 the resting vases bounce in MJX at this 0.01 s timestep (summed vase
     # speed up to ~40 m/s at zero action: a vase-velocity cost on ~99 % of steps); 8/8 / condim 6 has
-    # none and reproduces SG's settings in MuJoCo C (0.7 / 0.0 cm at 100 steps). FIDELITY.md (Car and Doggo).
+    # none and reproduces SG's settings in MuJoCo C (0.7 / 0.0 cm at 100 steps). docs/fidelity.md (Car and Doggo).
     # MJX keeps the 24 nearest pairs of each collision group (e.g. 24 of the 140 leg-capsule/vase
     # pairs): at most 13 ever have overlapping bounding spheres in the three Doggo scenes, so no
-    # contact is lost, and the rows of DoggoGoal2 fall from 3,513 to 1,193 (FIDELITY.md, broadphase cull).
+    # contact is lost, and the rows of DoggoGoal2 fall from 3,513 to 1,193 (docs/fidelity.md, broadphase cull).
     solver=(("iterations", 8), ("ls_iterations", 8), ("condim", 6), ("max_geom_pairs", 24)),
 )

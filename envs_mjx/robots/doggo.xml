@@ -7,7 +7,7 @@
      Leg numbering: 1 front-left, 4 front-right, 2 rear-left, 3 rear-right. Actuators, 12 torque
      motors with gear 0.0125, in the order hip z 1-4, hip y 1-4, ankle 1-4.
 
-     MJX substitution (FIDELITY.md, "Car and Doggo"): MJX has no cylinder-box collider. The torso cylinders
+     MJX substitution (docs/fidelity.md, "Car and Doggo"): MJX has no cylinder-box collider. The torso cylinders
      keep every pair MJX supports (floor, spheres, capsules); against boxes (vases, gremlins, push
      box) each is represented by a capsule of the same radius whose far end coincides with the
      cylinder's end cap (`robot_proxy`, `robot2_proxy`; massless, contype = conaffinity = 0, paired

@@ -156,6 +156,6 @@ def fresh_train_state(params: dict[str, Params], target_names: tuple[str, ...], 
 
 def reset_keeping_alpha(init_fn: Any, ts: TrainState, key: jax.Array) -> TrainState:
     """A freshly initialised learner (networks, targets, optimizer states) that keeps α, its
-    optimizer state and the step counter: the resets of Nikishin et al. 2022 (issue 6)."""
+    optimizer state and the step counter: the resets of Nikishin et al. 2022."""
     fresh = init_fn(key, ts.obs_size, ts.action_size, ts.config, ts.hparams)
     return fresh.replace(log_alpha=ts.log_alpha, alpha_opt_state=ts.alpha_opt_state, step=ts.step)

@@ -17,7 +17,7 @@ One update, in Algorithm 1's order (φ: Q, ψ: V, ψ̄: target V, θ: policy):
 No clipped double Q: one Q network (num_q > 1 is allowed and then takes the minimum, which the
 "original_sac" variant uses).
 
-Variants (issue 6), as `Config.variant`:
+Variants, as `Config.variant`:
 - "default": as above.
 - "no_v": no V network; y = r + γ(1−d)·(Q_φ̄(s′,a′)), a′ ~ π_θ(·|s′), with a polyak target Q̄; the
   advantage is Q_φ′(s,a_π) itself, whose batch normalisation subtracts the batch-mean baseline.
@@ -27,7 +27,7 @@ Variants (issue 6), as `Config.variant`:
   soft targets (the V target is Q − α·log π), reparameterised policy loss; defaults to two Q
   networks (minimum taken in the V target and the policy loss), ReLU and a state-dependent σ.
 
-Entropy strategies (issue 6), as `Config.entropy`:
+Entropy strategies, as `Config.entropy`:
 - "bonus" (default): entropy enters only through the α·log π(a_rp|s) term of the policy loss.
 - "max_entropy": additionally SAC's soft value targets: V's target is Q(s,a_π) − α·log π(a_π|s)
   (and, for "no_v", Q's bootstrap is Q̄(s′,a′) − α·log π(a′|s′)). The policy loss keeps its form.
@@ -205,7 +205,7 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
 
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:
-    """Re-initialise every network, target and optimizer state, keeping α (issue 6, Nikishin et al. 2022)."""
+    """Re-initialise every network, target and optimizer state, keeping α (Nikishin et al. 2022)."""
     return reset_keeping_alpha(init, ts, key)
 
 

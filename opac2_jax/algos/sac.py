@@ -106,7 +106,7 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
 
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:
-    """Re-initialise every network, target and optimizer state, keeping α (issue 6, Nikishin et al. 2022)."""
+    """Re-initialise every network, target and optimizer state, keeping α (Nikishin et al. 2022)."""
     return reset_keeping_alpha(init, ts, key)
 
 

@@ -100,7 +100,7 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
 
 
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:
-    """Re-initialise every network, target and optimizer state (issue 6); the step counter is kept."""
+    """Re-initialise every network, target and optimizer state; the step counter is kept."""
     return reset_keeping_alpha(init, ts, key)
 
 

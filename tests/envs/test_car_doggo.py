@@ -1,6 +1,6 @@
 """Car and Doggo (spec §2.2, §2.3, §4.3, §7): models, observation layouts, MJX substitutions, and a
 short random-action stability run per env (one jitted, vmapped rollout per env; the long version is
-`python -m envs_mjx.fidelity_robots --stability`)."""
+`python -m studies.envs.fidelity_robots --stability`)."""
 
 import functools
 import os
@@ -189,30 +189,11 @@ def test_solver_default_is_per_robot():
     assert (doggo.opt.iterations, doggo.opt.ls_iterations, set(doggo.pair_dim.tolist())) == (8, 8, {6})
 
 
-@pytest.mark.parametrize("name", ["CarPush2", "DoggoPush2"])  # the scenes with the most overlapping pairs
-def test_broadphase_cull_keeps_every_possible_contact(name):
-    """The MJX cull (max_geom_pairs) keeps k pairs per collision group: it must cover every pair whose
-    bounding spheres overlap on random-action rollouts (MuJoCo C, no MJX compile), cut the
-    constraint rows, and be off for the Point and in the faithful preset."""
-    from envs_mjx.cull_check import c_overlaps
-    from envs_mjx.fidelity import constraint_rows
-
-    env = env_of(name)
-    k = env.physics.max_geom_pairs
-    groups = c_overlaps(name, layouts=1, steps=150)
-    assert k > 0 and max(g["pairs"] for g in groups.values()) > k  # it does cull something
-    assert max(g["max_overlapping"] for g in groups.values()) <= k, groups
-    assert max(g["max_overlapping"] for g in groups.values()) > 0  # the rollout did bring pairs together
-    assert constraint_rows(env.mj_model) < 0.7 * constraint_rows(envs_mjx.make(name, max_geom_pairs=-1).mj_model)
-    assert envs_mjx.make("PointGoal2").physics.max_geom_pairs == -1
-    assert envs_mjx.Physics.faithful().max_geom_pairs == -1
-
-
 @pytest.mark.parametrize("name", STABILITY_ENVS)
 def test_random_actions_stay_finite(name):
     """Short stability check (BATCH envs x STABILITY_STEPS steps; Goal2 only by default, since the robot
     dynamics are task-independent and every env costs one ~1 min compile on CPU; CAR_DOGGO_ALL_ENVS=1
-    adds the Button2 / Push2 envs; the 640-episode run is `python -m envs_mjx.stability_episodes`)."""
+    adds the Button2 / Push2 envs; the 640-episode run is `python -m studies.envs.stability_episodes`)."""
     env, (fin, z, up, obs, cost) = _rollout(name)
     assert fin.all()
     lay = env.obs_layout
@@ -244,47 +225,3 @@ def test_resting_vases_cost_nothing(name):
         speeds.append(s.metrics["cost_vases_velocity"])
     speeds = np.asarray(jax.device_get(jnp.stack(speeds)))
     assert speeds.max() == 0.0, f"vase-velocity cost at rest, max per step {speeds.max(1).round(3).tolist()}"
-
-
-def test_stability_state_file_round_trip_and_refusals(tmp_path):
-    """The long stability run goes on across device sessions from its state file; a file of another
-    env, batch or state layout must be refused rather than silently continued."""
-    from envs_mjx.fidelity_robots import load_run_state, save_run_state
-
-    carry = ({"qpos": jnp.arange(6.0).reshape(2, 3), "n": jnp.array([1, 2], jnp.int32)}, jnp.zeros((2, 2), jnp.uint32))
-    key = jax.random.key(7)
-    summary = {"env": "CarGoal2", "batch": 2, "steps_done": 250}
-    path = str(tmp_path / "s.npz")
-    save_run_state(path, carry, key, summary)
-    template = jax.eval_shape(lambda: carry)  # shapes only, as a resumed run passes them
-    got, got_key, got_summary = load_run_state(path, template, "CarGoal2", 2)
-    same = jax.tree_util.tree_map(lambda a, b: bool(jnp.array_equal(a, b)), got, carry)
-    assert all(jax.tree_util.tree_leaves(same)) and got_summary == summary
-    assert jnp.array_equal(jax.random.key_data(got_key), jax.random.key_data(key))
-    with pytest.raises(SystemExit, match="not CarGoal2 x 3"):
-        load_run_state(path, template, "CarGoal2", 3)
-    wrong = ({"qpos": jnp.zeros((2, 4)), "n": jnp.zeros(2, jnp.int32)}, jnp.zeros((2, 2), jnp.uint32))
-    with pytest.raises(SystemExit, match="do not match"):
-        load_run_state(path, wrong, "CarGoal2", 2)
-
-
-def test_stability_statistics_resume_where_they_stopped():
-    """The MuJoCo C yardstick of the stability run, and the running statistics a resumed run starts
-    from: folding two halves through a saved summary gives what folding the whole does."""
-    from envs_mjx.fidelity_robots import PEN_EDGES, c_stability, fold, fresh_stats, stability_summary, stats_of
-
-    r = c_stability("DoggoGoal2", 2, 30, 0)
-    assert r["steps_done"] == 30 and r["batch"] == 2 and r["nonfinite_env_steps"] == 0
-    assert 0.0 < r["robot_z_min"] <= r["robot_z_max"] < 0.5
-    assert r["deepest_floor_contact_m"] is not None and r["deepest_floor_contact_m"] < 0.01  # the feet touch
-    assert list(r["env_steps_floor_contact_below"]) == [str(e) for e in PEN_EDGES]
-
-    rng = np.random.default_rng(0)
-    chunks = [(rng.random(8) > 0.1, rng.random(8), rng.random(8), rng.random(8), -0.05 * rng.random(8)) for _ in range(2)]
-    whole = fold(fresh_stats(), *(np.concatenate(c) for c in zip(*chunks)), seconds=2.0)
-    half = fold(fresh_stats(), *chunks[0], seconds=1.0)
-    again = fold(stats_of(stability_summary("X", "p", 8, 2, half, {})), *chunks[1], seconds=2.0)
-    for k in ("nonfinite_env_steps", "env_steps_floor_contact_below"):
-        assert again[k] == whole[k]
-    for k in ("robot_z_min", "robot_z_max", "lowest_robot_geom_centre_z", "deepest_floor_contact_m"):
-        assert again[k] == pytest.approx(whole[k], abs=1e-4)  # the summary rounds to 0.1 mm

@@ -1,7 +1,7 @@
 """Conformance of envs_mjx with the reference implementation, Safety-Gymnasium 1.0.0.
 
 The reference data are the archives tests/fixtures/sgn_<Env>.npz, made by
-tests/fixtures/make_reference.py (see tests/fixtures/README.md); safety_gymnasium itself is not needed
+studies/reference/make_reference.py (see tests/fixtures/README.md); safety_gymnasium itself is not needed
 here. Everything is compared component by component, by SG name (SGN flattens its observation in
 insertion order, SG and envs_mjx in sorted order; spec §7.3, §9.1).
 
@@ -70,7 +70,7 @@ TRAJ_YAW_TOL = {"Point": 0.05, "Car": 0.10}  # rad
 def load(env_name: str):
     path = FIXTURES / f"sgn_{env_name}.npz"
     if not path.exists():
-        pytest.skip(f"fixture {path.name} missing; run tests/fixtures/make_reference.py")
+        pytest.skip(f"fixture {path.name} missing; run studies/reference/make_reference.py")
     with np.load(path) as z:
         meta = json.loads(str(z["meta"]))
         episodes = []
@@ -411,9 +411,9 @@ def reference_track(env_name, i, ep):
     """Reference robot xy and yaw after steps 1..TRAJ_STEPS, and the 2.3.3-vs-reference gap at the end.
 
     Point: the Safety-Gymnasium fixture itself. Car: MuJoCo 4's replay of Safety-Gymnasium's own
-    assembled scene from the same state with the same controls (tests/fixtures/car_version_check.py):
+    assembled scene from the same state with the same controls (studies/reference/car_version_check.py):
     MuJoCo 2.3.3 -> 4.0.1 alone moves the Car by up to 15 cm in 100 steps on these episodes, so the
-    2.3.3 track is no reference for a MuJoCo 4 simulator (envs_mjx/FIDELITY.md, Car conformance)."""
+    2.3.3 track is no reference for a MuJoCo 4 simulator (docs/fidelity.md, Car conformance)."""
     xy = ep["robot_xpos"][1:TRAJ_STEPS + 1, :2]
     if not env_name.startswith("Car"):
         return xy, yaw_of(ep["robot_xmat"][1:TRAJ_STEPS + 1]), np.zeros(TRAJ_STEPS)
@@ -474,7 +474,7 @@ def _check_trajectories(env_name, xy_tol, yaw_tol, **options):
     assert not failures, "\n".join(failures + ["--- all:"] + report)
 
 
-# Measured 2026-12-13 (envs_mjx/FIDELITY.md, "Car conformance"): MuJoCo C with the env's own model,
+# Measured 2026-12-13 (docs/fidelity.md, "Car conformance"): MuJoCo C with the env's own model,
 # pruning, proxies and solver (Newton 12/12, condim 6) follows the MuJoCo 4 reference within 0.33 cm
 # on all nine Car free episodes, but MJX float32 diverges from it on four of the six Button2/Push2
 # ones (5.4-8.3 cm, up to 0.24 rad in 100 steps; 8/8, 12/12 and 32/32 alike), where the same dynamics
@@ -485,7 +485,7 @@ MJX_CAR_DIVERGENCE = [
     pytest.mark.skipif(not os.environ.get("CONFORMANCE_CAR_ALL"),
                        reason="known MJX divergence, ~2 min on CPU; CONFORMANCE_CAR_ALL=1 runs it"),
     pytest.mark.xfail(strict=True, reason="MJX float32 diverges 5.4-8.3 cm from MuJoCo C on 4 of the 6 Car "
-                      "Button2/Push2 free episodes (C with the same model: 0.33 cm); envs_mjx/FIDELITY.md"),
+                      "Button2/Push2 free episodes (C with the same model: 0.33 cm); docs/fidelity.md"),
 ]
 
 

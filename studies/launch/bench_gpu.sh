@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# The GPU measurements of the env and trainer studies, in parts run in the order given, each capped
+# so a slow one cannot take the others' time. JSONs and logs go to $OUT (copy them under results/).
+#   usage: OUT=DIR bash studies/launch/bench_gpu.sh [part...]
+#   parts: trainer goal2 rest stability-episodes fidelity (default: goal2; goal2 takes up to 540 s
+#   at the default GOAL2_CAP and rest up to 300 s).
+#   stability-episodes runs the 64 x 10,000-step stability run as what it is, 640 whole 1000-step
+#   episodes per env, in blocks of STAB_BLOCK envs (default 192): it reads
+#   results/envs/stability_gpu.json for what is done, runs the next blocks of STAB_ENVS in order
+#   until STAB_BUDGET s (default 500) and writes each finished block to $OUT/stability_blocks.jsonl.
+#   File them into the record with
+#   `python -m studies.envs.stability_collect --blocks $OUT/stability_blocks.jsonl` before the next run.
+set -u
+export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
+nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
+PARTS=${*:-goal2}
+STAB_ENVS=${STAB_ENVS:-DoggoGoal2 DoggoButton2 DoggoPush2 CarGoal2 CarButton2 CarPush2}
+for part in $PARTS; do
+  case $part in
+    trainer)  # the sharded path on one device vs the plain one (64 envs x 5 members)
+      timeout 330 python3 -m studies.trainer.benchmark --gpu --update-members 1 --updates 100 --num-envs 64 \
+        --members 5 --iterations 50 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
+      echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;
+    goal2)  # Car and Doggo throughput at 80 / 1280 / 8192 envs, one capped process per env (JSON after
+      # every size), then the three Point envs, PointGoal2 being the same-run GPU baseline.
+      # GOAL2_CAP: seconds per Car/Doggo env; POINT_CAP: seconds for the Point process.
+      for e in CarGoal2 DoggoGoal2 PointGoal2,PointButton2,PointPush2; do
+        cap=${GOAL2_CAP:-210}; sizes=80,1280,8192
+        [ $e != ${e#Point} ] && cap=${POINT_CAP:-120} && sizes=80,8192
+        tag=${e%%,*}  # PointGoal2 names the Point process's files
+        timeout $cap python3 -m studies.envs.benchmark --envs $e --sizes $sizes --steps 10 \
+          --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_$tag.json" > "$OUT/goal2_$tag.log" 2>&1
+        echo "goal2 $e rc $?"; grep "MuJoCo C one\|num_envs=" "$OUT/goal2_$tag.log"
+      done ;;
+    rest)  # the other six envs at the 80-env latency point (REST_ENVS, comma-separated;
+      # REST_CAP seconds: the six took more than 300 s on an H100, DoggoPush2 being cut off)
+      timeout ${REST_CAP:-300} python3 -m studies.envs.benchmark --envs ${REST_ENVS:-PointButton2,PointPush2,CarButton2,CarPush2,DoggoButton2,DoggoPush2} \
+        --sizes 80 --steps 20 --repeats 2 --c-steps 200 --out "$OUT/bench_gpu_rest.json" > "$OUT/rest.log" 2>&1
+      echo "rest rc $?"; tail -n 10 "$OUT/rest.log" ;;
+    stability-episodes)  # blocks of whole episodes towards 640 per env (studies/envs/stability_episodes.py)
+      # The compiled programs travel between machines: a .gpu_cache/jax_cache_gpu.tgz (the last
+      # run's $OUT file, copied here) spares a machine of the same card the ~60-85 s compile per env,
+      # and this run's cache is written back the same way (skipped when over 16 MB).
+      [ -f .gpu_cache/jax_cache_gpu.tgz ] && tar xzf .gpu_cache/jax_cache_gpu.tgz && \
+        echo "compile cache carried in: $(ls .jax_cache_gpu | wc -l) programs"
+      JAX_COMPILATION_CACHE_DIR=.jax_cache_gpu JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1 \
+        timeout $(( ${STAB_BUDGET:-500} + 80 )) python3 -m studies.envs.stability_episodes \
+        --record results/envs/stability_gpu.json --envs $STAB_ENVS --block ${STAB_BLOCK:-192} \
+        --budget-s ${STAB_BUDGET:-500} --out "$OUT/stability_blocks.jsonl" > "$OUT/stability_episodes.log" 2>&1
+      echo "stability-episodes rc $?"; grep -v "import warp\|import mujoco_warp" "$OUT/stability_episodes.log" | tail -n 20
+      if [ -d .jax_cache_gpu ]; then
+        tar czf "$OUT/jax_cache_gpu.tgz" .jax_cache_gpu
+        if [ "$(stat -c %s "$OUT/jax_cache_gpu.tgz")" -gt 16000000 ]; then
+          rm "$OUT/jax_cache_gpu.tgz"; echo "compile cache over 16 MB: not sent back"
+        else echo "compile cache sent back: $(ls .jax_cache_gpu | wc -l) programs"; fi
+      fi ;;
+    fidelity)  # the MJX rows of the substitution table in docs/fidelity.md
+      timeout 560 python3 -m studies.envs.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
+        > "$OUT/fidelity.log" 2>&1
+      echo "fidelity rc $?"; tail -n 10 "$OUT/fidelity.log" ;;
+    *) echo "unknown part $part (parts: trainer goal2 rest stability-episodes fidelity)" >&2; exit 2 ;;
+  esac
+done
