@@ -2,7 +2,7 @@
 
 Compiling one env step costs ~40-60 s on a 2-core CPU, so every test of an env shares ONE compiled
 batched `reset_to` and ONE compiled batched `step` (batch BATCH, default physics), built on first use
-and kept for the session (`programs`). Single-env checks run as element 0 of a batch
+and kept for the test process (`programs`). Single-env checks run as element 0 of a batch
 (`tile` / `first`). Identical shapes everywhere also let the persistent compilation cache hit.
 """
 
@@ -32,7 +32,7 @@ _ENVS: dict = {}
 
 
 def programs(name: str, **options) -> Programs:
-    """The session's compiled programs for one env and resolved physics (options that resolve to the
+    """The test process's compiled programs for one env and resolved physics (options that resolve to the
     default, e.g. timestep=0.002, substeps=10 for the Point, share the default's programs). Raises
     NotImplementedError for envs that are not built yet (callers skip)."""
     made = (name, tuple(sorted(options.items())))

@@ -164,7 +164,7 @@ STABILITY_STEPS = 60  # 12 random actions of 5 steps each; the 640-episode GPU r
 
 def _rollout(name, steps=STABILITY_STEPS):
     """BATCH envs, piecewise-constant uniform random actions (new action every 5 steps), through the
-    session's shared compiled programs (tests/envs/_helpers: the same jit as test_conformance)."""
+    test process's shared compiled programs (tests/envs/_helpers: the same jit as test_conformance)."""
     p = H.programs(name)
     s = H.reset_batch(p, seed=1)
     acts = jax.random.uniform(jax.random.PRNGKey(7), (steps // 5, H.BATCH, p.env.action_size), minval=-1.0, maxval=1.0)

@@ -1,6 +1,6 @@
 """jit + vmap rollouts: 8 envs x 500 steps with no NaN, determinism, truncation, auto-reset.
 
-The rollouts step the session's shared batched program (tests/envs/_helpers.py: one compiled
+The rollouts step the test process's shared batched program (tests/envs/_helpers.py: one compiled
 `vmap(step)` per env, batch 8, also used by the conformance and task tests) in a Python loop; the
 determinism check runs the same rollout a second time from the same key.
 """

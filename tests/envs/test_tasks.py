@@ -10,7 +10,7 @@ from ._helpers import first, parked_layout, programs, reset_one, step_one
 
 
 def env_and_reset(name):
-    """(env, reset_to of one layout -> unbatched state), through the session's shared batch program."""
+    """(env, reset_to of one layout -> unbatched state), through the test process's shared batch program."""
     p = programs(name)
     return p.env, lambda layout: first(reset_one(p, layout))
 
