@@ -1,7 +1,7 @@
 """Safety Gym level-2 navigation tasks as pure-functional MJX environments.
 
     env = envs_mjx.make("PointGoal2")            # physics options: see envs_mjx.physics.Physics
-    env = envs_mjx.make("PointGoal2", preset="fast")   # 0.005 s x 4: faster, drift in FIDELITY.md
+    env = envs_mjx.make("PointGoal2", preset="fast")   # 0.005 s x 4: faster, drift in docs/fidelity.md
     state = env.reset(jax.random.key(0)); state = env.step(state, action)
 """
 
@@ -46,7 +46,7 @@ def make(name: str, preset: str = "default", nworld: int = 1, **options: Any) ->
     (timestep, substeps, solver, impl="jax"|"warp"|"auto", ...) applied on top, or
     `physics=Physics(...)`. `nworld` is how many envs one vmapped call steps: MuJoCo Warp sizes its
     shared contact pool for that many (an undersized pool is reported as `physics_overflow`).
-    FIDELITY.md gives what each setting changes."""
+    docs/fidelity.md gives what each setting changes."""
     if name not in ENV_NAMES:
         raise ValueError(f"unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}")
     if name not in BUILT:
