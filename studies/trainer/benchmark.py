@@ -22,7 +22,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from opac2_jax import buffer as buffer_lib
-from opac2_jax.loop import LoopSpec, Trainer, algo_module
+
+
+def algo_module(name: str):
+    """The algorithm's module; imported here so the update timing runs without MuJoCo installed."""
+    import importlib
+
+    return importlib.import_module(f"opac2_jax.algos.{name}")
 
 
 def _timed(fn, *args, repeats: int = 3):
@@ -79,6 +85,8 @@ def bench_loop(env_name: str, algo_name: str, num_envs_list: list[int], members_
     """Env-steps/s per member of the real training chunk (sim + buffer + utd-1 updates)."""
     import envs_mjx
     from jax.sharding import Mesh
+
+    from opac2_jax.loop import LoopSpec, Trainer
 
     from opac2_jax.sharding import init_state
 
