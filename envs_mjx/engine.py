@@ -120,7 +120,11 @@ class WarpEngine:
     name = "warp"
 
     def __init__(self, mj_model: mujoco.MjModel, naconmax: int, njmax: int):
-        self.model = mjx.put_model(mj_model, impl="warp")
+        model = mjx.put_model(mj_model, impl="warp")
+        # Print only the overflows that make a step wrong (they are also reported per world); the
+        # iteration caps are chosen settings (docs/fidelity.md), not errors.
+        self.model = model.replace(opt=model.opt.replace(
+            _impl=model.opt._impl.replace(warn_overflow=WARP_OVERFLOW_BITS)))
         self.naconmax, self.njmax = int(naconmax), int(njmax)
         self._data0 = mjx.make_data(mj_model, impl="warp", naconmax=self.naconmax, njmax=self.njmax)
         from mujoco.mjx.warp import types as wtypes

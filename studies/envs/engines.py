@@ -115,7 +115,7 @@ def main() -> None:
 
     for name in args.envs.split(","):
         for preset in args.presets.split(","):
-            base = envs_mjx.make(name, preset=preset, **overrides)
+            base = envs_mjx.make(name, preset=preset, impl=args.impls.split(",")[-1], **overrides)
             if args.c_threads > 0:
                 c = bench_c(base, args.c_threads, args.c_steps, args.c_batch)
                 out["rows"].append({"env": name, "preset": preset, "impl": "c", **c})
