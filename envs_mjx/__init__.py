@@ -14,8 +14,7 @@ from envs_mjx.physics import Physics
 
 ROBOTS = ("Point", "Car", "Doggo")
 TASKS = ("Goal2", "Button2", "Push2")
-ENV_NAMES = tuple(r + t for r in ROBOTS for t in TASKS)
-BUILT = ENV_NAMES
+ENV_NAMES = tuple(r + t for r in ROBOTS for t in TASKS)  # the one list of task names
 
 
 def _task(name: str, robot: str = "Point"):
@@ -47,8 +46,6 @@ def make(name: str, preset: str = "default", **options: Any) -> Env:
     what each changes."""
     if name not in ENV_NAMES:
         raise ValueError(f"unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}")
-    if name not in BUILT:
-        raise NotImplementedError(f"{name} is not built yet (built: {', '.join(BUILT)})")
     from envs_mjx.navigation import NavigationEnv
 
     robot_name = next(r for r in ROBOTS if name.startswith(r))

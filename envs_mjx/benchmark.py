@@ -66,7 +66,7 @@ def bench_c(env, physics: Physics, steps: int) -> float:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--envs", default=",".join(envs_mjx.BUILT), help="comma list of env names")
+    p.add_argument("--envs", default=",".join(envs_mjx.ENV_NAMES), help="comma list of env names")
     gpu = jax.default_backend() != "cpu"
     p.add_argument("--sizes", default="1,16,80,320,1280,8192" if gpu else "1,16,64", help="comma list of num_envs")
     p.add_argument("--preset", default="default", help="comma list of physics presets: default, fast, faithful")

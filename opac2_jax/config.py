@@ -13,9 +13,6 @@ import pathlib
 from typing import Optional
 
 ALGOS = ("opac2", "sac", "td3")
-ROBOTS = ("Point", "Car", "Doggo")
-TASKS = ("Goal2", "Button2", "Push2")
-ENV_NAMES = tuple(r + t for r in ROBOTS for t in TASKS)
 # A 1-D task (opac2_jax/toy_env.py) for tests and debugging: learns in seconds on a CPU.
 TEST_ENVS = ("ToyPointGoal",)
 
@@ -164,6 +161,8 @@ HPARAM_FLAGS = ("lr", "alpha_lr", "beta", "gamma", "tau", "policy_noise", "noise
 
 def validate(cfg: TrainConfig) -> None:
     """Reject impossible or contradictory settings before anything is written."""
+    from envs_mjx import ENV_NAMES  # loads JAX, so not imported with the module
+
     if cfg.algo not in ALGOS:
         raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGOS)}")
     if cfg.env not in ENV_NAMES + TEST_ENVS:

@@ -38,15 +38,6 @@ def test_unknown_name_lists_valid_names():
     assert "PointGoal2" in str(e.value) and "DoggoPush2" in str(e.value)
 
 
-def test_unbuilt_envs_raise():
-    """Every valid name either builds or says it is not built yet (no jit: model building only)."""
-    unbuilt = [n for n in envs_mjx.ENV_NAMES if n not in envs_mjx.BUILT]
-    assert set(envs_mjx.BUILT) <= set(envs_mjx.ENV_NAMES) and "PointGoal2" in envs_mjx.BUILT
-    for name in unbuilt:
-        with pytest.raises(NotImplementedError, match="not built yet"):
-            envs_mjx.make(name)
-
-
 def test_physics_default_preset_and_options():
     """Default: the robot's original split (Point 0.002 s x 10); preset "fast": 0.005 x 4; explicit
     options on top; the control period is enforced."""
