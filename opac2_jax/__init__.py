@@ -1,6 +1,6 @@
 """opac2-jax: OPAC², SAC and TD3 as pure jitted updates over a device replay buffer.
 
-    from opac2_jax.algos import opac2, sac, td3      # init / update / act / q_estimate / td_error
+    from opac2_jax.algos import ALGORITHMS           # name -> Algorithm: init / update / act / q_estimate / ...
     from opac2_jax.buffer import Transition           # a batch of transitions
     from opac2_jax.config import TrainConfig          # the run configuration behind train.py
 
@@ -15,9 +15,6 @@ from typing import Any
 __version__ = "0.1.0"
 
 _LAZY = {
-    "opac2": "opac2_jax.algos.opac2",
-    "sac": "opac2_jax.algos.sac",
-    "td3": "opac2_jax.algos.td3",
     "algos": "opac2_jax.algos",
     "buffer": "opac2_jax.buffer",
     "networks": "opac2_jax.networks",

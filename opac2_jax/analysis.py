@@ -47,6 +47,8 @@ import numpy as np
 from scipy import stats
 
 from opac2_jax import reference_scores as refs
+from opac2_jax import rundir
+from opac2_jax.rundir import RunDirError
 
 PROG = "opac2_jax.analysis"
 DEFAULT_METRIC = "eval/reward"
@@ -56,10 +58,6 @@ CI_SIZE = 0.95
 IQM_CUT = 0.25
 # Largest bootstrap block held in memory at once for the curves (float64 elements, ~32 MB).
 _CURVE_BLOCK = 4_000_000
-
-
-class RunDirError(Exception):
-    """A run directory that cannot be read; its message is the one line shown to the user."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -102,60 +100,6 @@ def _to_float(value: object) -> float:
     return math.nan
 
 
-def _read_jsonl(path: Path) -> list[dict]:
-    """Parse JSON lines, skipping a torn last line of a run still being written."""
-    records = []
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
-        try:
-            record = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if isinstance(record, dict):
-            records.append(record)
-    return records
-
-
-def _read_csv(path: Path) -> list[dict]:
-    """Parse a CSV log with a header row; empty cells are missing values."""
-    with path.open(newline="") as handle:
-        return [dict(row) for row in csv.DictReader(handle)]
-
-
-def read_records(member_dir: Path, stem: str) -> list[dict]:
-    """Records of ``<stem>.jsonl`` (preferred) or ``<stem>.csv``; [] where neither exists."""
-    jsonl, csv_path = member_dir / f"{stem}.jsonl", member_dir / f"{stem}.csv"
-    if jsonl.is_file():
-        return _read_jsonl(jsonl)
-    if csv_path.is_file():
-        return _read_csv(csv_path)
-    return []
-
-
-def _read_config(run_dir: Path) -> dict:
-    """Load and check config.json, raising RunDirError with a one-line reason."""
-    if not run_dir.exists():
-        raise RunDirError(f"{run_dir}: no such directory")
-    if not run_dir.is_dir():
-        raise RunDirError(f"{run_dir}: not a directory")
-    path = run_dir / "config.json"
-    if not path.is_file():
-        raise RunDirError(f"{run_dir}: no config.json, so not a run directory")
-    try:
-        config = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise RunDirError(f"{path}: invalid JSON ({err.msg if hasattr(err, 'msg') else err})") from None
-    if not isinstance(config, dict):
-        raise RunDirError(f"{path}: expected a JSON object")
-    missing = [key for key in ("algo", "env", "members") if key not in config]
-    if missing:
-        raise RunDirError(f"{path}: missing key(s) {', '.join(missing)}")
-    if not isinstance(config["members"], list) or not config["members"]:
-        raise RunDirError(f"{path}: 'members' must be a non-empty list")
-    return config
-
-
 def _varying_hparams(members: Sequence[dict]) -> list[str]:
     """Hparam names whose value differs between the members of one run (seed excluded)."""
     keys = sorted({key for m in members for key in (m.get("hparams") or {})} - {"seed"})
@@ -196,8 +140,8 @@ def _group_label(config: dict, member: Member, varying: Sequence[str]) -> str:
 
 def load_run(run_dir: Path) -> list[Member]:
     """All members of one run directory with their training and eval records."""
-    config = _read_config(run_dir)
-    if not (run_dir / "members").is_dir():
+    config = rundir.read_config(run_dir)
+    if not (run_dir / rundir.MEMBERS).is_dir():
         raise RunDirError(f"{run_dir}: no members/ directory")
     varying = _varying_hparams(config["members"])
     members = []
@@ -216,9 +160,9 @@ def load_run(run_dir: Path) -> list[Member]:
             label=str(spec.get("label", f"member {index}")),
         )
         member.group = _group_label(config, member, varying)
-        member_dir = run_dir / "members" / str(index)
-        member.train = read_records(member_dir, "metrics")
-        member.eval = read_records(member_dir, "eval")
+        member_dir = rundir.member_dir(run_dir, index)
+        member.train = rundir.read_records(member_dir, rundir.TRAIN_RECORDS)
+        member.eval = rundir.read_records(member_dir, rundir.EVAL_RECORDS)
         members.append(member)
     return members
 

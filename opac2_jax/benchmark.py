@@ -22,7 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from opac2_jax import buffer as buffer_lib
-from opac2_jax.loop import LoopSpec, Trainer, algo_module
+from opac2_jax import algos
+from opac2_jax.loop import LoopSpec, Trainer
 
 
 def _timed(fn, *args, repeats: int = 3):
@@ -41,7 +42,7 @@ def _timed(fn, *args, repeats: int = 3):
 
 def bench_updates(algo_name: str, members_list: list[int], n_updates: int, obs_size: int = 60, act_size: int = 2):
     """µs per update (all members together) for vmapped members, and the member-by-member baseline."""
-    algo = algo_module(algo_name)
+    algo = algos.get(algo_name)
     cfg = algo.Config()
     rows = []
     for m in members_list:
@@ -83,7 +84,7 @@ def bench_loop(env_name: str, algo_name: str, num_envs_list: list[int], members_
     from opac2_jax.sharding import init_state
 
     env = envs_mjx.make(env_name, **(physics or {}))
-    algo = algo_module(algo_name)
+    algo = algos.get(algo_name)
     rows = []
     paths = [None, Mesh(jax.devices()[:1], ("members",))] if sharded else [None]
     for e in num_envs_list:

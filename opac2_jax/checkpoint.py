@@ -20,6 +20,7 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from opac2_jax import rundir
 from opac2_jax.loop import LoopState
 
 
@@ -59,7 +60,7 @@ class Checkpointer:
     """Save and restore LoopStates under RUN_DIR/checkpoints, keeping the last `keep`."""
 
     def __init__(self, run_dir: pathlib.Path, keep: int, with_buffers: bool):
-        self.directory = (run_dir / "checkpoints").resolve()
+        self.directory = rundir.checkpoints_dir(run_dir).resolve()
         self.with_buffers = with_buffers
         self.manager = ocp.CheckpointManager(
             self.directory,

@@ -10,9 +10,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import pathlib
-from typing import Optional
+from typing import Any, Optional
 
-ALGOS = ("opac2", "sac", "td3")
 # A 1-D task (opac2_jax/toy_env.py) for tests and debugging: learns in seconds on a CPU.
 TEST_ENVS = ("ToyPointGoal",)
 
@@ -161,10 +160,12 @@ HPARAM_FLAGS = ("lr", "alpha_lr", "beta", "gamma", "tau", "policy_noise", "noise
 
 def validate(cfg: TrainConfig) -> None:
     """Reject impossible or contradictory settings before anything is written."""
-    from envs_mjx import ENV_NAMES  # loads JAX, so not imported with the module
+    # The registries load JAX, so they are imported here rather than with the module.
+    from envs_mjx import ENV_NAMES
+    from opac2_jax.algos import ALGORITHMS
 
-    if cfg.algo not in ALGOS:
-        raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGOS)}")
+    if cfg.algo not in ALGORITHMS:
+        raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGORITHMS)}")
     if cfg.env not in ENV_NAMES + TEST_ENVS:
         raise ConfigError(f"unknown env {cfg.env!r}; choose one of {', '.join(ENV_NAMES + TEST_ENVS)}")
     for name in ("num_seeds", "total_steps", "num_envs", "utd", "batch_size", "buffer_size", "chunk_steps",
@@ -202,3 +203,18 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     cfg.hparam_overrides()
+
+
+def config_to_json(cfg: TrainConfig) -> dict[str, Any]:
+    """The config as JSON-ready values (paths as strings), the form config.json stores."""
+    return {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in dataclasses.asdict(cfg).items()}
+
+
+def config_from_json(d: dict[str, Any]) -> TrainConfig:
+    """The inverse of `config_to_json`; keys that are not TrainConfig fields are ignored."""
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    kw = {k: v for k, v in d.items() if k in fields}
+    for k in ("out", "resume"):
+        if kw.get(k) is not None:
+            kw[k] = pathlib.Path(kw[k])
+    return TrainConfig(**kw)

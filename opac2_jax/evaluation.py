@@ -15,7 +15,6 @@
 
 from __future__ import annotations
 
-from types import ModuleType
 from typing import Any
 
 import jax
@@ -23,6 +22,7 @@ import jax.numpy as jnp
 
 from envs_mjx.env import Env
 from opac2_jax import buffer as buffer_lib
+from opac2_jax.algos import Algorithm
 
 
 def discounted_returns(rewards: jax.Array, terminated: jax.Array, gamma: jax.Array) -> jax.Array:
@@ -36,7 +36,7 @@ def discounted_returns(rewards: jax.Array, terminated: jax.Array, gamma: jax.Arr
     return g
 
 
-def validation_td(algo: ModuleType, train: Any, val_buffer: Any, key: jax.Array, batch_size: int,
+def validation_td(algo: Algorithm, train: Any, val_buffer: Any, key: jax.Array, batch_size: int,
                   num_batches: int = 4) -> dict[str, jax.Array]:
     """Mean δ, mean δ² (the paper's "validation TD error variance") and the spread of δ² over held-out data."""
     def one(k):
@@ -58,14 +58,13 @@ def validation_td(algo: ModuleType, train: Any, val_buffer: Any, key: jax.Array,
 class Evaluator:
     """Jitted evaluation of all members at once; returns a dict of [members] arrays."""
 
-    def __init__(self, env: Env, algo: ModuleType, algo_name: str, episodes: int, q_error_horizon: int,
-                 batch_size: int):
+    def __init__(self, env: Env, algo: Algorithm, episodes: int, q_error_horizon: int, batch_size: int):
         self.env = env
         self.algo = algo
         self.episodes = episodes
         self.horizon = min(q_error_horizon, env.episode_length)
         self.batch_size = batch_size
-        self.score_deterministic = algo_name == "td3"
+        self.score_deterministic = algo.deterministic_eval
         self.evaluate = jax.jit(jax.vmap(self._member))
 
     def _member(self, train: Any, val_buffer: Any, key: jax.Array) -> dict[str, jax.Array]:

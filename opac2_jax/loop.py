@@ -11,8 +11,6 @@ on unbatched counters, so `lax.cond` really skips work instead of computing both
 from __future__ import annotations
 
 import dataclasses
-import importlib
-from types import ModuleType
 from typing import Any, Callable
 
 import jax
@@ -22,11 +20,7 @@ from flax import struct
 from envs_mjx.env import Env, State
 from envs_mjx.vector import VectorEnv
 from opac2_jax import buffer as buffer_lib
-
-
-def algo_module(name: str) -> ModuleType:
-    """The module holding init/update/act/q_estimate/td_error of an algorithm."""
-    return importlib.import_module(f"opac2_jax.algos.{name}")
+from opac2_jax.algos import Algorithm
 
 
 @struct.dataclass
@@ -84,7 +78,7 @@ def _nan_like_output(fn: Callable, *args) -> Any:
 class Trainer:
     """Builds the jitted programs of one run: init, chunk and evaluation."""
 
-    def __init__(self, env: Env, algo: ModuleType, algo_config: Any, spec: LoopSpec):
+    def __init__(self, env: Env, algo: Algorithm, algo_config: Any, spec: LoopSpec):
         self.env = env
         self.venv = VectorEnv(env, spec.num_envs)
         self.algo = algo

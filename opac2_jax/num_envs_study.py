@@ -27,8 +27,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from opac2_jax import algos
 from opac2_jax.algos import _testing
-from opac2_jax.loop import LoopSpec, Trainer, algo_module
+from opac2_jax.loop import LoopSpec, Trainer
 from opac2_jax.toy_env import TOY_BETA as BETA, ToyPointGoal, toy_hparams
 
 def toy_hparams_for(algo, members: int):
@@ -42,7 +43,7 @@ def run_one(algo_name: str, num_envs: int, steps: int, random_steps: int, seeds:
     if steps % num_envs or random_steps % num_envs:
         raise ValueError(f"--steps {steps} and --random-steps {random_steps} must be multiples of num_envs {num_envs}")
     env = ToyPointGoal()
-    algo = algo_module(algo_name)
+    algo = algos.get(algo_name)
     total = random_steps + steps
     spec = LoopSpec(num_envs=num_envs, utd=1, batch_size=batch_size, buffer_size=total,
                     val_buffer_size=1, val_every=0, initial_steps=random_steps, update_after=random_steps,

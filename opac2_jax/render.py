@@ -10,7 +10,6 @@ are written in the corner of every frame.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pathlib
 import sys
@@ -68,28 +67,14 @@ def rollout(run_dir: pathlib.Path, member: int, stochastic: bool, seed: int):
     """Play one episode; returns the env, per-step MJX states (host), infos and reward/cost traces."""
     import jax
 
-    from opac2_jax import runner
-    from opac2_jax.checkpoint import Checkpointer
-    from opac2_jax.loop import LoopSpec, Trainer
+    from opac2_jax.config import ConfigError
+    from opac2_jax.setup import restore_run
 
-    record = json.loads((run_dir / "config.json").read_text())
-    cfg = runner.config_from_json(record["train_config"])
-    algo, algo_config, members, hparams = runner.algo_setup(cfg)
-    if not 0 <= member < len(members):
-        raise runner.ConfigError(f"--member {member}: the run has members 0..{len(members) - 1}")
-    env = runner.make_env(cfg.env, runner.parse_physics(cfg.physics))
-    spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
-                    val_buffer_size=cfg.val_buffer_size, val_every=1, initial_steps=0, update_after=0,
-                    chunk_iterations=1)
-    trainer = Trainer(env, algo, algo_config, spec)
-    template = trainer.init(jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
-                            jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams))
-    ckpt = Checkpointer(run_dir, cfg.keep_checkpoints, with_buffers=False)
-    try:
-        state, _ = ckpt.restore(template)
-    finally:
-        ckpt.close()
-    train = jax.tree.map(lambda x: x[member], state.members.train)
+    run = restore_run(run_dir)
+    if not 0 <= member < len(run.members):
+        raise ConfigError(f"--member {member}: the run has members 0..{len(run.members) - 1}")
+    env, cfg, algo, record = run.env, run.cfg, run.algo, run.record
+    train = jax.tree.map(lambda x: x[member], run.state.members.train)
     beta = float(record["members"][member]["hparams"]["beta"])
 
     def body(st, k):
@@ -157,8 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     from opac2_jax.checkpoint import CheckpointError
     from opac2_jax.config import ConfigError
+    from opac2_jax.rundir import is_run_dir
 
-    if not (a.run_dir / "config.json").exists():
+    if not is_run_dir(a.run_dir):
         print(f"error: {a.run_dir}: not a run directory (no config.json)", file=sys.stderr)
         return 2
     if gl_backend() is None:

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import os
 import pathlib
 import signal
 import sys
@@ -15,98 +13,26 @@ from typing import Any
 import numpy as np
 
 from opac2_jax import config as cfg_lib
-from opac2_jax.config import ConfigError, TrainConfig
+from opac2_jax import rundir
+from opac2_jax.config import ConfigError, TrainConfig, config_from_json, config_to_json
 
 # Settings that may differ between a run and its resume.
 RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
              "distributed"}
 
 
-# ---------------------------------------------------------------------------------- config & members
-def parse_physics(text: str) -> dict[str, Any]:
-    """--physics 'timestep=0.004,substeps=5' as envs_mjx.make options."""
-    from envs_mjx.physics import parse_options
-
-    try:
-        return parse_options(text)
-    except ValueError as exc:
-        raise ConfigError(f"--physics: {exc}")
-
-
-def build_members(cfg: TrainConfig) -> list[dict[str, Any]]:
-    """Members = hyperparameter combinations × seeds, combinations outermost."""
-    members = []
-    for combo in cfg.members_per_seed():
-        for s in range(cfg.num_seeds):
-            seed = cfg.seed + s
-            label = " ".join([f"seed={seed}"] + [f"{k}={v:g}" for k, v in sorted(combo.items())])
-            members.append({"index": len(members), "seed": seed, "label": label, "overrides": combo})
-    return members
-
-
-def algo_setup(cfg: TrainConfig):
-    """The algorithm module, its static Config and one HParams per member."""
-    import jax.numpy as jnp
-
-    from opac2_jax.loop import algo_module
-
-    algo = algo_module(cfg.algo)
-    static: dict[str, Any] = {"batch_size": cfg.batch_size} if "batch_size" in _fields(algo.Config) else {}
-    if cfg.algo == "opac2":
-        if cfg.variant != "original_sac":  # original SAC keeps its own state-dependent σ
-            static["state_dependent_std"] = cfg_lib.opac2_state_dependent_std(cfg.env)
-        static["variant"] = cfg.variant
-        static["entropy"] = cfg.entropy
-    elif cfg.num_q is not None:
-        static["num_q"] = cfg.num_q
-    algo_config = algo.Config(**{k: v for k, v in static.items() if k in _fields(algo.Config)})
-    base = {"lr": cfg_lib.learning_rate(cfg.env), "beta": cfg_lib.BETA[cfg.env]}
-    members = build_members(cfg)
-    hparams = []
-    for m in members:
-        values = {**base, **m["overrides"]}
-        hp = algo.HParams()
-        unknown = [k for k in values if k not in _fields(type(hp))]
-        if unknown:
-            raise ConfigError(f"{cfg.algo} has no hyperparameter {unknown[0]!r}")
-        hp = hp.replace(**{k: jnp.float32(v) for k, v in values.items()})
-        m["hparams"] = {k: (None if math.isnan(float(getattr(hp, k))) else float(getattr(hp, k)))
-                        for k in _fields(type(hp))}
-        hparams.append(hp)
-    return algo, algo_config, members, hparams
-
-
-def _fields(cls) -> set[str]:
-    return {f.name for f in dataclasses.fields(cls)}
-
-
-def config_to_json(cfg: TrainConfig) -> dict[str, Any]:
-    return {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in dataclasses.asdict(cfg).items()}
-
-
-def config_from_json(d: dict[str, Any]) -> TrainConfig:
-    fields = _fields(TrainConfig)
-    kw = {k: v for k, v in d.items() if k in fields}
-    for k in ("out", "resume"):
-        if kw.get(k) is not None:
-            kw[k] = pathlib.Path(kw[k])
-    return TrainConfig(**kw)
-
-
+# ---------------------------------------------------------------------------------- config & run directory
 def resolve_resume(cli: TrainConfig) -> TrainConfig:
     """The saved config of RUN_DIR, with only the settings that may change taken from the command line."""
     run_dir = cli.resume
-    path = run_dir / "config.json"
-    if not run_dir.is_dir():
-        raise ConfigError(f"--resume {run_dir}: no such run directory")
-    if not path.exists():
-        raise ConfigError(f"--resume {run_dir}: not a run directory (no config.json)")
     try:
-        saved = config_from_json(json.loads(path.read_text())["train_config"])
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        saved = config_from_json(rundir.read_config(run_dir)["train_config"])
+    except rundir.RunDirError as exc:
+        raise ConfigError(f"--resume: {exc}")
+    except (KeyError, TypeError) as exc:
         raise ConfigError(f"--resume {run_dir}: config.json is unreadable ({type(exc).__name__})")
     default = TrainConfig()
-    for f in _fields(TrainConfig) - RESUMABLE:
+    for f in {f.name for f in dataclasses.fields(TrainConfig)} - RESUMABLE:
         given, kept = getattr(cli, f), getattr(saved, f)
         if given != getattr(default, f) and given != kept:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
@@ -125,7 +51,7 @@ def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
     if cfg.resume is None and run_dir.exists() and any(run_dir.iterdir()):
         if not cfg.overwrite:
             raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
-        if not (run_dir / "config.json").exists():
+        if not rundir.is_run_dir(run_dir):
             raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
     if not modify:
         return run_dir
@@ -141,20 +67,6 @@ def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
         for child in run_dir.iterdir():
             shutil.rmtree(child) if child.is_dir() else child.unlink()
     return run_dir
-
-
-def make_env(name: str, physics: dict[str, Any]):
-    """A Safety Gym task from envs_mjx, or the toy env of the tests."""
-    if name in cfg_lib.TEST_ENVS:
-        if physics:
-            raise ConfigError(f"--physics does not apply to {name}")
-        from opac2_jax.toy_env import ToyPointGoal
-        return ToyPointGoal()
-    import envs_mjx
-    try:
-        return envs_mjx.make(name, **physics)
-    except (ValueError, TypeError, NotImplementedError) as exc:
-        raise ConfigError(str(exc).splitlines()[0])
 
 
 # ---------------------------------------------------------------------------------- the run
@@ -183,11 +95,13 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     if cfg.resume is not None:
         cfg = resolve_resume(cfg)
     cfg_lib.validate(cfg)
-    physics = parse_physics(cfg.physics)
 
     import jax
 
     from opac2_jax import distributed as dist
+    from opac2_jax import setup
+
+    physics = setup.parse_physics(cfg.physics)
 
     dist.initialize(cfg.distributed)  # before anything touches a device
 
@@ -195,15 +109,15 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     # bits and compound over millions of updates; the default here is full fp32.
     jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
     from opac2_jax.checkpoint import CheckpointError, Checkpointer
+    from opac2_jax.console import Progress, print_config, print_summary
     from opac2_jax.evaluation import Evaluator
-    from opac2_jax.loop import DIVERGENCE_REASONS, LoopSpec, Trainer
-    from opac2_jax.records import RunWriter
+    from opac2_jax.loop import DIVERGENCE_REASONS, Trainer
 
-    env = make_env(cfg.env, physics)
-    algo, algo_config, members, hparams = algo_setup(cfg)
+    env = setup.make_env(cfg.env, physics)
+    algo, algo_config, members, hparams = setup.build_algorithm(cfg)
     if cfg.resume is not None:
         run_dir = cfg.resume
-        if not (run_dir / "checkpoints").exists():
+        if not rundir.checkpoints_dir(run_dir).exists():
             raise ConfigError(f"--resume {run_dir}: no checkpoints directory")
     # Every process checks the directory (a shared filesystem), so bad input fails everywhere at once;
     # then process 0 alone creates or clears it while the others wait.
@@ -215,18 +129,12 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen above, once
     dist.barrier("run directory ready")
 
-    iters = max(1, cfg.chunk_steps // cfg.num_envs)
-    val_every = int(round(1.0 / cfg.val_fraction)) if cfg.val_fraction > 0 else 0
-    spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
-                    val_buffer_size=cfg.val_buffer_size, val_every=val_every, initial_steps=cfg.initial_steps,
-                    update_after=cfg.update_after, chunk_iterations=iters, reset_every=cfg.reset_every)
+    spec = setup.loop_spec(cfg)
+    iters = spec.chunk_iterations
     trainer = Trainer(env, algo, algo_config, spec)
-    evaluator = Evaluator(env, algo, cfg.algo, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size)
+    evaluator = Evaluator(env, algo, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size)
 
-    stacked = jax.tree.map(lambda *xs: jax.numpy.stack(xs), *hparams)
-    keys = jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members])
-    # Members of different hyperparameters but the same seed share initial keys on purpose: the
-    # comparison between values is then paired, as separate runs with the same --seed would be.
+    keys, stacked = setup.init_inputs(members, hparams)
     t0 = time.time()
     from opac2_jax.sharding import init_state, make_mesh
 
@@ -249,26 +157,22 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         print("[opac2-jax] warning: --no-buffer-checkpoint: a resume from these checkpoints will not be exact.",
               file=sys.stderr)
 
-    config_record = {
-        "algo": cfg.algo, "env": cfg.env, "total_steps": cfg.total_steps, "num_envs": cfg.num_envs,
-        "num_seeds": cfg.num_seeds, "variant": cfg.variant, "entropy": cfg.entropy,
-        "num_q": cfg.num_q, "physics": physics,
-        "algo_config": {k: (v if isinstance(v, (int, float, str, bool, type(None))) else str(v))
-                        for k, v in dataclasses.asdict(algo_config).items()},
-        "members": [{k: v for k, v in m.items() if k != "overrides"} for m in members],
-        "train_config": config_to_json(dataclasses.replace(cfg, resume=None)),
-        "devices": 1 if mesh is None else int(mesh.size), "processes": dist.process_count(),
-        "versions": _versions(), "device": str(jax.devices()[0]), "matmul_precision": jax.config.jax_default_matmul_precision,
-    }
+    config_record = rundir.config_record(
+        config_to_json(dataclasses.replace(cfg, resume=None)), physics, algo_config, members,
+        devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
+        device=str(jax.devices()[0]), matmul_precision=jax.config.jax_default_matmul_precision)
     primary = dist.is_primary()
     if resumed_from is None and primary:
-        _atomic_json(run_dir / "config.json", config_record)
+        rundir.write_config(run_dir, config_record)
     if primary:
-        print_config(config_record)
+        print_config(config_record, run_dir)
 
-    writer = RunWriter(run_dir, owned, tensorboard=cfg.tensorboard, process=dist.process_index())
+    writer = rundir.RunWriter(run_dir, owned, tensorboard=cfg.tensorboard, process=dist.process_index())
     if resumed_from is not None:
-        writer.trim(resumed_from)
+        try:
+            writer.trim(resumed_from)
+        except rundir.RunDirError as exc:
+            raise ConfigError(f"--resume: {exc}")
 
     steps_per_chunk = iters * cfg.num_envs
     step = int(state.step)
@@ -289,7 +193,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
     eval_s = 0.0
-    progress = _Progress(cfg.total_steps, step, enabled=cfg.progress and primary, quiet=not primary)
+    progress = Progress(cfg.total_steps, step, enabled=cfg.progress and primary, quiet=not primary)
     final_eval: list[dict] | None = None
     reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
     stop = False
@@ -339,11 +243,11 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         stopper.close()
         progress.close()
         writer.close()
-        _atomic_json(run_dir / ("timing.json" if primary else f"timing.process{dist.process_index()}.json"), {
+        rundir.write_timing(run_dir, {
             "compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
             "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
             "device": str(jax.devices()[0]),
-        })
+        }, process=dist.process_index())
         if checkpointer:
             checkpointer.close()
     if primary and stop:
@@ -355,23 +259,6 @@ def run(cfg: TrainConfig) -> pathlib.Path:
 
 def _next_multiple(step: int, every: int) -> int:
     return (step // every + 1) * every if every else math.inf
-
-
-def _atomic_json(path: pathlib.Path, obj: Any) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=str))
-    os.replace(tmp, path)
-
-
-def _versions() -> dict[str, str]:
-    import importlib.metadata as md
-    out = {}
-    for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint"):
-        try:
-            out[p] = md.version(p)
-        except md.PackageNotFoundError:
-            pass
-    return out
 
 
 def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, with_eval: bool):
@@ -387,83 +274,3 @@ def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.nda
         evaluate = pool.submit(lambda: evaluator.evaluate.lower(
             state.members.train, state.members.val_buffer, eval_keys).compile()) if with_eval else None
         return chunk.result(), (evaluate.result() if evaluate is not None else None)
-
-
-# ---------------------------------------------------------------------------------- console output
-def print_config(record: dict[str, Any]) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"opac2-jax: {record['algo']} on {record['env']}", show_header=False)
-    for k, v in record["train_config"].items():
-        table.add_row(k, str(v))
-    for k, v in record["algo_config"].items():
-        table.add_row(f"algo.{k}", str(v))
-    table.add_row("members", "; ".join(f"{m['label']}" for m in record["members"]))
-    for k, v in record["members"][0]["hparams"].items():
-        vals = sorted({m["hparams"][k] for m in record["members"]}, key=lambda x: (x is None, x or 0.0))
-        table.add_row(f"hparam.{k}", ", ".join("default" if x is None else f"{x:g}" for x in vals))
-    table.add_row("device", record["device"])
-    Console(stderr=False).print(table)
-
-
-class _Progress:
-    """A rich progress bar with env-steps/s, updates/s and ETA, plus one line per chunk."""
-
-    def __init__(self, total: int, start: int, enabled: bool, quiet: bool = False):
-        self.enabled = enabled
-        self.quiet = quiet  # processes other than 0 print nothing per chunk
-        self.total = total
-        self._bar = None
-        if enabled:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-            self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
-                                 TextColumn("{task.completed:,}/{task.total:,} steps"),
-                                 TextColumn("{task.fields[sps]:,.0f} env-steps/s {task.fields[ups]:,.0f} upd/s"),
-                                 TimeRemainingColumn())
-            self._task = self._bar.add_task("training", total=total, completed=start, sps=0.0, ups=0.0)
-            self._bar.start()
-
-    def _print(self, text: str) -> None:
-        if self.quiet:
-            return
-        if self._bar is not None:
-            self._bar.console.print(text)
-        else:
-            print(text, flush=True)
-
-    def update(self, step: int, m: dict[str, np.ndarray]) -> None:
-        if self._bar is not None:
-            self._bar.update(self._task, completed=min(step, self.total), sps=float(m["perf/env_steps_per_s"][0]),
-                             ups=float(np.sum(m["perf/updates_per_s"])))
-        self._print(f"step {step:>9,}  " + "  ".join(
-            f"{name} {_ms(m[f'train/episode_{name}'])}" for name in ("reward", "incentive", "cost")))
-
-    def log_eval(self, step: int, ev: dict[str, np.ndarray]) -> None:
-        self._print(f"eval {step:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}  "
-                    f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}")
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.stop()
-
-
-def _ms(x: np.ndarray) -> str:
-    x = np.asarray(x, dtype=float)
-    if np.all(np.isnan(x)):
-        return "   n/a"
-    return f"{np.nanmean(x):7.2f} ± {np.nanstd(x):5.2f}"
-
-
-def print_summary(members, final_eval, run_dir, compile_s, train_s, step) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=f"done: {step:,} steps per member in {train_s:.0f} s (+{compile_s:.0f} s compile) -> {run_dir}")
-    for col in ("member", "eval reward", "incentive", "cost", "goals", "Q error"):
-        table.add_column(col)
-    for m in members:
-        ev = final_eval[m["index"]] if final_eval else {}
-        table.add_row(m["label"], *(f"{ev.get(k, float('nan')):.2f}" for k in
-                                    ("eval/reward", "eval/incentive", "eval/cost", "eval/goals", "diag/q_error")))
-    Console().print(table)

@@ -11,13 +11,13 @@ import json
 import math
 from pathlib import Path
 
-from opac2_jax.records import read_jsonl
+from opac2_jax import rundir
 
 WALL_CLOCK_KEYS = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 
 
 def _records(run: Path, member: int) -> list[dict]:
-    recs = read_jsonl(run / "members" / str(member) / "metrics.jsonl")
+    recs = rundir.read_records(rundir.member_dir(run, member), rundir.TRAIN_RECORDS)
     return [{k: v for k, v in r.items() if k not in WALL_CLOCK_KEYS} for r in recs]
 
 
@@ -40,8 +40,7 @@ def main() -> None:
     a = p.parse_args()
     rows, base = [], None
     for run in a.runs:
-        cfg = json.loads((run / "config.json").read_text())
-        timing = json.loads((run / "timing.json").read_text())
+        cfg, timing = rundir.read_config(run), rundir.read_timing(run)
         n_members = len(cfg["members"])
         devices = n_members // a.members
         total = timing["env_steps_per_s"] * n_members

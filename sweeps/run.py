@@ -22,6 +22,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from opac2_jax import rundir
 from opac2_jax.config import ConfigError, TrainConfig, validate
 
 DEFAULT_THROUGHPUT = pathlib.Path(__file__).resolve().parents[1] / "opac2_jax" / "throughput.json"
@@ -99,14 +100,10 @@ def shard(runs: list[Run], spec: str | None) -> list[Run]:
 
 def status(run_dir: pathlib.Path, total_steps: int) -> str:
     """'done', 'partial' (resumable) or 'new'."""
-    timing = run_dir / "timing.json"
-    if timing.exists():
-        try:
-            if json.loads(timing.read_text()).get("steps", 0) >= total_steps:
-                return "done"
-        except json.JSONDecodeError:
-            pass
-    if (run_dir / "config.json").exists() and (run_dir / "checkpoints").exists():
+    timing = rundir.read_timing(run_dir)
+    if timing is not None and timing.get("steps", 0) >= total_steps:
+        return "done"
+    if rundir.is_run_dir(run_dir) and rundir.checkpoints_dir(run_dir).exists():
         return "partial"
     return "new"
 
@@ -141,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     root = a.out / doc["name"]
     extra = a.extra.split()
     if a.analyze:
-        dirs = [str(root / r.name) for r in runs if (root / r.name / "config.json").exists()]
+        dirs = [str(root / r.name) for r in runs if rundir.is_run_dir(root / r.name)]
         if not dirs:
             print(f"error: no finished runs under {root}", file=sys.stderr)
             return 2

@@ -1,6 +1,7 @@
 """Run under XLA_FLAGS=--xla_force_host_platform_device_count=4 by test_sharding.py (a fresh process)."""
 
 import json
+import pathlib
 import sys
 
 import jax
@@ -18,17 +19,17 @@ assert run_train("--resume", f"{out}/part", "--total-steps", "500", "--no-progre
 assert run_train(*args, "--total-steps", "250", "--devices", "3", "--out", f"{out}/bad") == 2
 
 # Where the arrays live: every member leaf split along the mesh, one member per device.
-from opac2_jax import runner
+from opac2_jax import rundir, setup
+from opac2_jax.config import config_from_json
 from opac2_jax.loop import LoopSpec, Trainer
 
-cfg = runner.config_from_json(json.load(open(f"{out}/four/config.json"))["train_config"])
-algo, algo_config, members, hparams = runner.algo_setup(cfg)
+cfg = config_from_json(rundir.read_config(pathlib.Path(out) / "four")["train_config"])
+algo, algo_config, members, hparams = setup.build_algorithm(cfg)
 spec = LoopSpec(num_envs=5, utd=1, batch_size=64, buffer_size=5000, val_buffer_size=500, val_every=20,
                 initial_steps=0, update_after=0, chunk_iterations=2)
-trainer = Trainer(runner.make_env(cfg.env, {}), algo, algo_config, spec)
+trainer = Trainer(setup.make_env(cfg.env, {}), algo, algo_config, spec)
 mesh = make_mesh("4", 4)
-state = init_state(trainer, jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
-                   jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams), mesh)  # as train.py builds it
+state = init_state(trainer, *setup.init_inputs(members, hparams), mesh)  # as train.py builds it
 state, _ = trainer.chunk(state)
 placed = []
 for leaf in jax.tree.leaves(state.members):

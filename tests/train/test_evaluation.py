@@ -67,6 +67,7 @@ class _ScriptedAlgo:
     """Acts with the toy env's optimal script and claims Q(s, a) = 1 everywhere."""
 
     env = None
+    deterministic_eval = False  # scored on its stochastic episodes, as OPAC² is
 
     @classmethod
     def act(cls, train, obs, key, deterministic):
@@ -89,7 +90,7 @@ def test_q_error_against_mc_returns_on_the_toy_env():
 
     env = ToyPointGoal(episode_length=20, terminate_at_goal=False)
     _ScriptedAlgo.env = env
-    ev = Evaluator(env, _ScriptedAlgo, "opac2", episodes=2, q_error_horizon=10, batch_size=4)
+    ev = Evaluator(env, _ScriptedAlgo, episodes=2, q_error_horizon=10, batch_size=4)
     train = SimpleNamespace(hparams=SimpleNamespace(beta=jnp.float32(0.5), gamma=jnp.float32(0.9)))
     out = ev._member(train, buffer_lib.init(8, 3, 1), jax.random.PRNGKey(3))
     # The same episodes by hand: rewards r = i - 0.5 c, discounted returns, first 10 steps scored.

@@ -7,9 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs_mjx.vector import VectorEnv
-from opac2_jax.algos import sac
+from opac2_jax.algos import ALGORITHMS
 from opac2_jax.loop import LoopSpec, Trainer
 from opac2_jax.toy_env import ToyPointGoal
+
+SAC = ALGORITHMS["sac"]
 
 
 def test_vector_env_keeps_final_obs_and_resets():
@@ -33,12 +35,12 @@ def test_vector_env_keeps_final_obs_and_resets():
 def _trainer(reset_every: int) -> Trainer:
     spec = LoopSpec(num_envs=2, utd=1, batch_size=16, buffer_size=256, val_buffer_size=32, val_every=20,
                     initial_steps=0, update_after=0, chunk_iterations=10, reset_every=reset_every)
-    return Trainer(ToyPointGoal(), sac, sac.Config(hidden=(16, 16)), spec)
+    return Trainer(ToyPointGoal(), SAC, SAC.Config(hidden=(16, 16)), spec)
 
 
 def test_reset_reinitialises_networks_not_alpha_or_buffer():
     trainer = _trainer(reset_every=20)
-    hp = jax.tree.map(lambda x: jnp.full((1,), x, jnp.float32), sac.HParams())
+    hp = jax.tree.map(lambda x: jnp.full((1,), x, jnp.float32), SAC.HParams())
     state = trainer.init(jax.random.split(jax.random.PRNGKey(0), 1), hp)
     state, _ = trainer.chunk(state)  # 20 env steps: the reset fires in the last iteration
     after = state.members

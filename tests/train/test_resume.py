@@ -21,23 +21,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 def _final_params(run_dir: pathlib.Path):
     """The train state of the last checkpoint, restored through the project's own code."""
-    from opac2_jax import runner
-    from opac2_jax.checkpoint import Checkpointer
-    from opac2_jax.loop import LoopSpec, Trainer
+    from opac2_jax.setup import restore_run
 
-    cfg = runner.config_from_json(json.loads((run_dir / "config.json").read_text())["train_config"])
-    algo, algo_config, members, hparams = runner.algo_setup(cfg)
-    env = runner.make_env(cfg.env, {})
-    spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
-                    val_buffer_size=cfg.val_buffer_size, val_every=20, initial_steps=cfg.initial_steps,
-                    update_after=cfg.update_after, chunk_iterations=1)
-    trainer = Trainer(env, algo, algo_config, spec)
-    template = trainer.init(jax.numpy.stack([jax.random.PRNGKey(m["seed"]) for m in members]),
-                            jax.tree.map(lambda *x: jax.numpy.stack(x), *hparams))
-    ckpt = Checkpointer(run_dir, 3, True)
-    state, _ = ckpt.restore(template)
-    ckpt.close()
-    return state
+    return restore_run(run_dir).state
 
 
 def test_resume_is_exact(tmp_path):
@@ -92,7 +78,7 @@ def test_kill9_then_resume(tmp_path):
     time.sleep(random.uniform(0.0, 2.0))
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    from opac2_jax.records import read_jsonl
+    from opac2_jax.rundir import read_jsonl
     written = [r["step"] for r in read_jsonl(out / "members" / "0" / "metrics.jsonl")]
     ckpts = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
     assert ckpts, "no checkpoint survived"

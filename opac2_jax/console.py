@@ -1,0 +1,111 @@
+"""What a run prints: the resolved config at the start, a progress line per chunk, a summary at the end."""
+
+from __future__ import annotations
+
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from opac2_jax.config import HPARAM_FLAGS
+
+# TrainConfig fields whose resolved value is printed under another name: the hyperparameter flags
+# as hparam.<name> (one value per member), the algorithm's static switches as algo.<name>, the
+# physics overrides as parsed, the device count as devices and the run directory as out.
+_SHOWN_RESOLVED = set(HPARAM_FLAGS) | {"num_q", "variant", "entropy", "physics", "devices", "out", "resume"}
+
+
+def _hparam_text(value: float | None) -> str:
+    return "derived at init" if value is None else f"{value:g}"
+
+
+def config_rows(record: dict[str, Any], run_dir: pathlib.Path) -> list[tuple[str, str]]:
+    """(name, value) of every setting of a config.json record, each once and as the run uses it."""
+    rows = [("out", str(run_dir))]
+    rows += [(k, str(v)) for k, v in record["train_config"].items()
+             if k not in _SHOWN_RESOLVED and k not in record["algo_config"]]
+    physics = ", ".join(f"{k}={v}" for k, v in record["physics"].items())
+    rows.append(("physics", physics or "the env's default"))
+    rows.append(("devices", str(record["devices"])))
+    rows += [(f"algo.{k}", str(v)) for k, v in record["algo_config"].items()]
+    rows.append(("members", "; ".join(m["label"] for m in record["members"])))
+    for k in record["members"][0]["hparams"]:
+        values = sorted({m["hparams"][k] for m in record["members"]}, key=lambda x: (x is None, x or 0.0))
+        rows.append((f"hparam.{k}", ", ".join(_hparam_text(x) for x in values)))
+    rows.append(("device", record["device"]))
+    return rows
+
+
+def print_config(record: dict[str, Any], run_dir: pathlib.Path) -> None:
+    """The table of `config_rows` on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"opac2-jax: {record['algo']} on {record['env']}", show_header=False)
+    for k, v in config_rows(record, run_dir):
+        table.add_row(k, v)
+    Console(stderr=False).print(table)
+
+
+class Progress:
+    """A rich progress bar with env-steps/s, updates/s and ETA, plus one line per chunk."""
+
+    def __init__(self, total: int, start: int, enabled: bool, quiet: bool = False):
+        self.enabled = enabled
+        self.quiet = quiet  # processes other than 0 print nothing per chunk
+        self.total = total
+        self._bar = None
+        if enabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+            self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                                 TextColumn("{task.completed:,}/{task.total:,} steps"),
+                                 TextColumn("{task.fields[sps]:,.0f} env-steps/s {task.fields[ups]:,.0f} upd/s"),
+                                 TimeRemainingColumn())
+            self._task = self._bar.add_task("training", total=total, completed=start, sps=0.0, ups=0.0)
+            self._bar.start()
+
+    def _print(self, text: str) -> None:
+        if self.quiet:
+            return
+        if self._bar is not None:
+            self._bar.console.print(text)
+        else:
+            print(text, flush=True)
+
+    def update(self, step: int, m: dict[str, np.ndarray]) -> None:
+        if self._bar is not None:
+            self._bar.update(self._task, completed=min(step, self.total), sps=float(m["perf/env_steps_per_s"][0]),
+                             ups=float(np.sum(m["perf/updates_per_s"])))
+        self._print(f"step {step:>9,}  " + "  ".join(
+            f"{name} {_ms(m[f'train/episode_{name}'])}" for name in ("reward", "incentive", "cost")))
+
+    def log_eval(self, step: int, ev: dict[str, np.ndarray]) -> None:
+        self._print(f"eval {step:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}  "
+                    f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}")
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+def _ms(x: np.ndarray) -> str:
+    x = np.asarray(x, dtype=float)
+    if np.all(np.isnan(x)):
+        return "   n/a"
+    return f"{np.nanmean(x):7.2f} ± {np.nanstd(x):5.2f}"
+
+
+def print_summary(members: list[dict], final_eval: list[dict] | None, run_dir: pathlib.Path, compile_s: float,
+                  train_s: float, step: int) -> None:
+    """One row per member: its last evaluation."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"done: {step:,} steps per member in {train_s:.0f} s (+{compile_s:.0f} s compile) -> {run_dir}")
+    for col in ("member", "eval reward", "incentive", "cost", "goals", "Q error"):
+        table.add_column(col)
+    for m in members:
+        ev = final_eval[m["index"]] if final_eval else {}
+        table.add_row(m["label"], *(f"{ev.get(k, float('nan')):.2f}" for k in
+                                    ("eval/reward", "eval/incentive", "eval/cost", "eval/goals", "diag/q_error")))
+    Console().print(table)
