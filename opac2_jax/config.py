@@ -115,7 +115,7 @@ class TrainConfig:
     """TD3 exploration noise (default 0.1)."""
     target_entropy: Optional[str] = None
     """Target entropy of the α update (default -|A|)."""
-    # Static variant switches (issue 6): they change the program, so they are not vmapped.
+    # Static switches: they change the program, so they are not vmapped.
     num_q: Optional[int] = None
     """Q networks for SAC/TD3 (default 2, clipped double Q; 1 turns it off)."""
     variant: str = "default"
@@ -185,17 +185,17 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"--val-fraction must be in [0, 0.5), got {cfg.val_fraction}")
     if cfg.q_error_horizon <= 0 or cfg.q_error_horizon > 1000:
         raise ConfigError(f"--q-error-horizon must be in 1..1000, got {cfg.q_error_horizon}")
-    if cfg.num_q is not None:
-        if cfg.algo == "opac2":
-            raise ConfigError("--num-q applies to sac and td3 only (OPAC² has one Q network by design)")
-        if cfg.num_q not in (1, 2):
-            raise ConfigError(f"--num-q must be 1 or 2, got {cfg.num_q}")
-    if cfg.algo != "opac2" and (cfg.variant != "default" or cfg.entropy != "bonus"):
-        raise ConfigError("--variant and --entropy are OPAC² options; they contradict --algo " + cfg.algo)
-    if cfg.algo != "td3":
-        for name in ("policy_noise", "noise_clip", "expl_noise"):
-            if getattr(cfg, name) is not None:
-                raise ConfigError(f"--{name.replace('_', '-')} is a TD3 option; it contradicts --algo {cfg.algo}")
+    if cfg.num_q is not None and cfg.num_q not in (1, 2):
+        raise ConfigError(f"--num-q must be 1 or 2, got {cfg.num_q}")
+    algo = ALGORITHMS[cfg.algo]
+    defaults = TrainConfig()
+    for name in sorted(set().union(*(a.options for a in ALGORITHMS.values()))):
+        if getattr(cfg, name) != getattr(defaults, name) and name not in algo.options:
+            users = " and ".join(a.name for a in ALGORITHMS.values() if name in a.options)
+            raise ConfigError(f"--{name.replace('_', '-')} is an option of {users}; it contradicts --algo {cfg.algo}")
+    for name in HPARAM_FLAGS:
+        if getattr(cfg, name) is not None and name not in algo.hparam_fields():
+            raise ConfigError(f"--{name.replace('_', '-')}: {cfg.algo} has no such hyperparameter")
     if cfg.distributed not in ("auto", "on", "off"):
         raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
     if cfg.matmul_precision not in ("highest", "high", "default"):

@@ -65,13 +65,9 @@ def build_algorithm(cfg: TrainConfig) -> tuple[Algorithm, Any, list[dict[str, An
     init", e.g. a target entropy of -|A|)."""
     algo = algos.get(cfg.algo)
     static: dict[str, Any] = {"batch_size": cfg.batch_size}
-    if cfg.algo == "opac2":
-        if cfg.variant != "original_sac":  # original SAC keeps its own state-dependent σ
-            static["state_dependent_std"] = cfg_lib.opac2_state_dependent_std(cfg.env)
-        static["variant"] = cfg.variant
-        static["entropy"] = cfg.entropy
-    elif cfg.num_q is not None:
-        static["num_q"] = cfg.num_q
+    static.update({k: getattr(cfg, k) for k in algo.options if getattr(cfg, k) is not None})
+    if cfg.algo == "opac2" and cfg.variant != "original_sac":  # original SAC keeps its own state-dependent σ
+        static["state_dependent_std"] = cfg_lib.opac2_state_dependent_std(cfg.env)
     algo_config = algo.Config(**{k: v for k, v in static.items() if k in algo.config_fields()})
     base = {"lr": cfg_lib.learning_rate(cfg.env), "beta": cfg_lib.BETA[cfg.env]}
     members = build_members(cfg)

@@ -28,16 +28,19 @@ class Algorithm:
     q_estimate: Callable[..., Any]
     td_error: Callable[..., Any]
     reset_networks: Callable[..., Any]
+    options: frozenset[str] = frozenset()
+    """The static train.py switches (TrainConfig fields) that set fields of this learner's Config."""
     deterministic_eval: bool = False
     """Score the Q error on the mean-action evaluation episodes (the policy the critic evaluates)."""
 
     @classmethod
-    def from_module(cls, name: str, module: ModuleType, deterministic_eval: bool = False) -> "Algorithm":
+    def from_module(cls, name: str, module: ModuleType, options: tuple[str, ...] = (),
+                    deterministic_eval: bool = False) -> "Algorithm":
         """The record of a module that follows the algorithm contract."""
         return cls(name=name, Config=module.Config, HParams=module.HParams, init=module.init,
                    update=module.update, act=module.act, q_estimate=module.q_estimate,
                    td_error=module.td_error, reset_networks=module.reset_networks,
-                   deterministic_eval=deterministic_eval)
+                   options=frozenset(options), deterministic_eval=deterministic_eval)
 
     def config_fields(self) -> frozenset[str]:
         """Names of the static settings."""
@@ -50,10 +53,10 @@ class Algorithm:
 
 ALGORITHMS: dict[str, Algorithm] = {
     a.name: a for a in (
-        Algorithm.from_module("opac2", opac2),
-        Algorithm.from_module("sac", sac),
+        Algorithm.from_module("opac2", opac2, options=("variant", "entropy")),
+        Algorithm.from_module("sac", sac, options=("num_q",)),
         # TD3's critic evaluates its deterministic actor, so its Q error is scored on mean actions.
-        Algorithm.from_module("td3", td3, deterministic_eval=True),
+        Algorithm.from_module("td3", td3, options=("num_q",), deterministic_eval=True),
     )
 }
 

@@ -42,3 +42,13 @@ def test_unknown_name_lists_the_registered_ones():
     with pytest.raises(ConfigError, match="opac2, sac, td3"):
         validate(TrainConfig(algo="ppo"))
 
+
+
+def test_options_are_train_flags_that_set_config_fields():
+    train_flags = {f.name for f in dataclasses.fields(TrainConfig)}
+    for record in ALGORITHMS.values():
+        assert record.options <= train_flags & record.config_fields(), record.name
+    with pytest.raises(ConfigError, match="--num-q is an option of sac and td3"):
+        validate(TrainConfig(algo="opac2", num_q=1))
+    with pytest.raises(ConfigError, match="--alpha-lr: td3 has no such hyperparameter"):
+        validate(TrainConfig(algo="td3", alpha_lr="1e-3"))
