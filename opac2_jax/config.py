@@ -10,12 +10,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import pathlib
-from typing import Optional
+from typing import Any, Optional
 
-ALGOS = ("opac2", "sac", "td3")
-ROBOTS = ("Point", "Car", "Doggo")
-TASKS = ("Goal2", "Button2", "Push2")
-ENV_NAMES = tuple(r + t for r in ROBOTS for t in TASKS)
 # A 1-D task (opac2_jax/toy_env.py) for tests and debugging: learns in seconds on a CPU.
 TEST_ENVS = ("ToyPointGoal",)
 
@@ -119,7 +115,7 @@ class TrainConfig:
     """TD3 exploration noise (default 0.1)."""
     target_entropy: Optional[str] = None
     """Target entropy of the α update (default -|A|)."""
-    # Static variant switches: they change the program, so they are not vmapped.
+    # Static switches: they change the program, so they are not vmapped.
     num_q: Optional[int] = None
     """Q networks for SAC/TD3 (default 2, clipped double Q; 1 turns it off)."""
     variant: str = "default"
@@ -164,8 +160,12 @@ HPARAM_FLAGS = ("lr", "alpha_lr", "beta", "gamma", "tau", "policy_noise", "noise
 
 def validate(cfg: TrainConfig) -> None:
     """Reject impossible or contradictory settings before anything is written."""
-    if cfg.algo not in ALGOS:
-        raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGOS)}")
+    # The registries load JAX, so they are imported here rather than with the module.
+    from envs_mjx import ENV_NAMES
+    from opac2_jax.algos import ALGORITHMS
+
+    if cfg.algo not in ALGORITHMS:
+        raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGORITHMS)}")
     if cfg.env not in ENV_NAMES + TEST_ENVS:
         raise ConfigError(f"unknown env {cfg.env!r}; choose one of {', '.join(ENV_NAMES + TEST_ENVS)}")
     for name in ("num_seeds", "total_steps", "num_envs", "utd", "batch_size", "buffer_size", "chunk_steps",
@@ -185,17 +185,17 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"--val-fraction must be in [0, 0.5), got {cfg.val_fraction}")
     if cfg.q_error_horizon <= 0 or cfg.q_error_horizon > 1000:
         raise ConfigError(f"--q-error-horizon must be in 1..1000, got {cfg.q_error_horizon}")
-    if cfg.num_q is not None:
-        if cfg.algo == "opac2":
-            raise ConfigError("--num-q applies to sac and td3 only (OPAC² has one Q network by design)")
-        if cfg.num_q not in (1, 2):
-            raise ConfigError(f"--num-q must be 1 or 2, got {cfg.num_q}")
-    if cfg.algo != "opac2" and (cfg.variant != "default" or cfg.entropy != "bonus"):
-        raise ConfigError("--variant and --entropy are OPAC² options; they contradict --algo " + cfg.algo)
-    if cfg.algo != "td3":
-        for name in ("policy_noise", "noise_clip", "expl_noise"):
-            if getattr(cfg, name) is not None:
-                raise ConfigError(f"--{name.replace('_', '-')} is a TD3 option; it contradicts --algo {cfg.algo}")
+    if cfg.num_q is not None and cfg.num_q not in (1, 2):
+        raise ConfigError(f"--num-q must be 1 or 2, got {cfg.num_q}")
+    algo = ALGORITHMS[cfg.algo]
+    defaults = TrainConfig()
+    for name in sorted(set().union(*(a.options for a in ALGORITHMS.values()))):
+        if getattr(cfg, name) != getattr(defaults, name) and name not in algo.options:
+            users = " and ".join(a.name for a in ALGORITHMS.values() if name in a.options)
+            raise ConfigError(f"--{name.replace('_', '-')} is an option of {users}; it contradicts --algo {cfg.algo}")
+    for name in HPARAM_FLAGS:
+        if getattr(cfg, name) is not None and name not in algo.hparam_fields():
+            raise ConfigError(f"--{name.replace('_', '-')}: {cfg.algo} has no such hyperparameter")
     if cfg.distributed not in ("auto", "on", "off"):
         raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
     if cfg.matmul_precision not in ("highest", "high", "default"):
@@ -203,3 +203,18 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     cfg.hparam_overrides()
+
+
+def config_to_json(cfg: TrainConfig) -> dict[str, Any]:
+    """The config as JSON-ready values (paths as strings), the form config.json stores."""
+    return {k: (str(v) if isinstance(v, pathlib.Path) else v) for k, v in dataclasses.asdict(cfg).items()}
+
+
+def config_from_json(d: dict[str, Any]) -> TrainConfig:
+    """The inverse of `config_to_json`; keys that are not TrainConfig fields are ignored."""
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    kw = {k: v for k, v in d.items() if k in fields}
+    for k in ("out", "resume"):
+        if kw.get(k) is not None:
+            kw[k] = pathlib.Path(kw[k])
+    return TrainConfig(**kw)
