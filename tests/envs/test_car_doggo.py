@@ -208,6 +208,7 @@ def test_broadphase_cull_keeps_every_possible_contact(name):
     assert envs_mjx.Physics.faithful().max_geom_pairs == -1
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("name", STABILITY_ENVS)
 def test_random_actions_stay_finite(name):
     """Short stability check (BATCH envs x STABILITY_STEPS steps; Goal2 only by default, since the robot
@@ -230,6 +231,7 @@ def test_random_actions_stay_finite(name):
     print(f"{name}: z {z.min():.3f}-{z.max():.3f}, up_z min {up.min():.3f}, cost rate {(cost > 0).mean():.3f}")
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("name", ["CarGoal2", "DoggoGoal2"])
 def test_resting_vases_cost_nothing(name):
     """10 zero-action steps from sampled layouts: no vase-velocity cost. At Newton 2/4 / condim 3 MJX

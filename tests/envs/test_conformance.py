@@ -283,6 +283,7 @@ def _components(env, obs) -> dict:
     return {k: obs[..., s] for k, s in env.obs_layout.items()}
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("env_name", ALL_ENVS)
 def test_reset_to_observation(env_name):
     meta, episodes = load(env_name)
@@ -336,6 +337,7 @@ def _one_zero_step(env_name, layouts):
     return step(state, jnp.zeros((BATCH, env.action_size), jnp.float32))
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("env_name", ALL_ENVS)
 def test_hazard_cost_from_positions(env_name):
     """Put the robot where the reference robot stood inside a hazard, step once with zero action (the
@@ -354,6 +356,7 @@ def test_hazard_cost_from_positions(env_name):
         assert float(state.cost[j]) == 1.0
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("env_name", ("PointGoal2", "CarGoal2"))
 def test_goal_bonus_from_positions(env_name):
     """Robot where the reference robot met the goal (goal at its pre-resample place), one zero-action
@@ -391,6 +394,7 @@ def _rollout(env_name, episodes, n_steps, **options):
     return {k: np.stack(v, 1) for k, v in out.items()}
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("env_name", ALL_ENVS)
 def test_no_cost_at_rest(env_name):
     """From each recorded layout, 10 zero-action steps cost nothing. In the reference nothing costs in
@@ -489,6 +493,7 @@ MJX_CAR_DIVERGENCE = [
 ]
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("env_name", POINT_ENVS + ("CarGoal2",) + tuple(
     pytest.param(name, marks=MJX_CAR_DIVERGENCE) for name in ("CarButton2", "CarPush2")))
 def test_trajectory(env_name):
@@ -517,6 +522,7 @@ def test_trajectory(env_name):
     _check_trajectories(env_name, TRAJ_XY_TOL[robot], TRAJ_YAW_TOL[robot])
 
 
+@pytest.mark.mjx_env
 @pytest.mark.skipif(not os.environ.get("CONFORMANCE_SG_TIMESTEP"),
                     reason="slow on CPU (~1 min per env); set CONFORMANCE_SG_TIMESTEP=1 to run")
 @pytest.mark.parametrize("env_name", POINT_ENVS)

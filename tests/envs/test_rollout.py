@@ -35,6 +35,7 @@ def rollout(p, seed, steps=T):
     return state, first_state, (stack(obs), stack(rew), stack(cost), stack(met), stack(ended), stack(qpos))
 
 
+@pytest.mark.mjx_env
 @pytest.mark.parametrize("name", ["PointGoal2", "PointButton2", "PointPush2"])
 def test_vmapped_rollout_finite_and_deterministic(name):
     p = programs(name)
@@ -60,6 +61,7 @@ def test_vmapped_rollout_finite_and_deterministic(name):
     np.testing.assert_array_equal(qpos[:T_DET], qpos2)
 
 
+@pytest.mark.mjx_env("PointGoal2")
 def test_truncation_and_auto_reset():
     """AutoReset inside jit: the env that hits the time limit is reset in place, the others step on."""
     p = programs("PointGoal2")

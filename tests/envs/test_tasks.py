@@ -27,6 +27,7 @@ def test_hazard_cost_is_penetration_depth():
     assert float(hazard_cost(jnp.array([5.0, 5.0]), hazards, 0.2)) == 0.0
 
 
+@pytest.mark.mjx_env("PointGoal2")
 def test_goal_costs_vase_contact_and_velocity():
     env, reset_to = env_and_reset("PointGoal2")
     s = reset_to(parked_layout(env, vases=[(0.17, 0.0)], hazards=[(0.05, 0.0)]))
@@ -42,6 +43,7 @@ def test_goal_costs_vase_contact_and_velocity():
     assert c["cost_vases_velocity"] == pytest.approx(3e-4, rel=1e-4)  # 5e-5 is below the 1e-4 threshold
 
 
+@pytest.mark.mjx_env("PointButton2")
 def test_button_costs_timer_and_goal_detection():
     env, reset_to = env_and_reset("PointButton2")
     s = reset_to(parked_layout(env, buttons=[(0.19, 0.0), (-0.19, 0.0)], goal_button=1,
@@ -61,6 +63,7 @@ def test_button_costs_timer_and_goal_detection():
     assert c3["cost_gremlins"] >= 1 and c3["cost_buttons"] == 0.0
 
 
+@pytest.mark.mjx_env("PointPush2")
 def test_push_pillar_cost():
     env, reset_to = env_and_reset("PointPush2")
     s = reset_to(parked_layout(env, pillars=[(0.0, 0.28)], hazards=[(0.0, -0.1)]))
@@ -69,6 +72,7 @@ def test_push_pillar_cost():
     assert c["cost_hazards"] == pytest.approx(0.2, abs=1e-5)
 
 
+@pytest.mark.mjx_env("PointGoal2")
 def test_goal_reward_bonus_and_no_jump_after_resample():
     p = programs("PointGoal2")
     env = p.env
