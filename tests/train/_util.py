@@ -5,17 +5,26 @@ from __future__ import annotations
 import json
 import pathlib
 
+import pytest
+
 import train
 
-# A run small enough for CI: 4 chunks of 250 env steps per member, evaluation and checkpoint every 2 chunks.
+# A run small enough for CI: chunks of 250 env steps per member, updates from step 400 (a 500-step run
+# compares its first 100 updates, before last-bit differences between batchings grow), evaluation and
+# checkpoint every 2 chunks. Every toy test uses these sizes, so their programs are compiled once.
 TOY = ["--env", "ToyPointGoal", "--num-envs", "5", "--chunk-steps", "250", "--initial-steps", "200",
-       "--update-after", "200", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "64",
+       "--update-after", "400", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "64",
        "--buffer-size", "5000", "--val-buffer-size", "500", "--checkpoint-every", "500", "--no-progress"]
 
 # The PointGoal2 smoke configuration (test_smoke.py); its run also feeds the rollout-GIF test.
 SMOKE = ["--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "500",
          "--initial-steps", "500", "--update-after", "500", "--eval-every", "1000", "--eval-episodes", "1",
          "--batch-size", "64", "--buffer-size", "4000", "--val-buffer-size", "200", "--no-progress"]
+
+# The toy-run tests share compiled programs (the same TOY sizes, one or two members), in this process
+# and in their train.py child processes through the compilation cache: they run in one xdist worker,
+# in collection order, so each program is compiled once.
+TOY_GROUP = pytest.mark.xdist_group("toy-trainer")
 
 NONDETERMINISTIC = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 

@@ -9,7 +9,9 @@ import sys
 
 import pytest
 
-from tests.train._util import TOY, run_train, snapshot
+from tests.train._util import TOY, TOY_GROUP, run_train, snapshot
+
+pytestmark = TOY_GROUP
 
 CASES = {
     "unknown_algo": ["--algo", "ppo"],

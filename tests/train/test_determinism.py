@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from tests.train._util import TOY, assert_records_close, comparable, records, run_train
+from tests.train._util import TOY, TOY_GROUP, assert_records_close, comparable, records, run_train
+
+pytestmark = TOY_GROUP
 
 
 def test_same_seed_same_metrics(tmp_path):
@@ -18,7 +20,7 @@ def test_hparam_members_match_separate_runs(tmp_path):
     Equal to float tolerance, not bitwise: XLA batches the vmapped matmuls differently from the
     unbatched ones, and training amplifies last-bit differences (after ~300 updates, discrete outcomes such
     as a hazard crossing can flip), so this compares the first 100 updates."""
-    args = ["--algo", "td3", *TOY, "--total-steps", "500", "--update-after", "400", "--checkpoint-every", "0"]
+    args = ["--algo", "td3", *TOY, "--total-steps", "500", "--checkpoint-every", "0"]
     assert run_train(*args, "--lr", "1e-3,3e-3", "--out", str(tmp_path / "both")) == 0
     for k, lr in enumerate(("1e-3", "3e-3")):
         assert run_train(*args, "--lr", lr, "--out", str(tmp_path / lr)) == 0

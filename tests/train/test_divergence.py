@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 
-from tests.train._util import TOY, assert_records_close, records, run_train
+from tests.train._util import TOY, TOY_GROUP, assert_records_close, records, run_train
+
+pytestmark = TOY_GROUP
 
 
 def test_nan_member_stops_the_run(tmp_path, capsys):
@@ -17,7 +19,7 @@ def test_nan_member_stops_the_run(tmp_path, capsys):
 
 
 def test_drop_diverged_keeps_the_healthy_member(tmp_path):
-    args = ["--algo", "opac2", *TOY, "--total-steps", "500", "--update-after", "400"]
+    args = ["--algo", "opac2", *TOY, "--total-steps", "500"]
     assert run_train(*args, "--lr", "1e-3,nan", "--drop-diverged", "--out", str(tmp_path / "both")) == 0
     assert run_train(*args, "--lr", "1e-3", "--out", str(tmp_path / "alone")) == 0
     healthy = records(tmp_path / "both", 0)

@@ -14,7 +14,9 @@ import time
 import jax
 import numpy as np
 
-from tests.train._util import TOY, comparable, records, run_train
+from tests.train._util import TOY, TOY_GROUP, comparable, records, run_train
+
+pytestmark = TOY_GROUP
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from opac2_jax import render
-from tests.train._util import SMOKE, TOY, records, run_train
+from tests.train._util import SMOKE, TOY, TOY_GROUP, records, run_train
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +71,7 @@ def test_render_gif(pointgoal2_run, tmp_path):
     assert out.stat().st_size > 1000
 
 
+@TOY_GROUP
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_toy_smoke(tmp_path, algo):
     out = tmp_path / algo

@@ -7,8 +7,11 @@ import pathlib
 import pytest
 
 from sweeps import run as sweep
+from tests.train._util import TOY_GROUP
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
+pytestmark = TOY_GROUP
+
 FILES = sorted((ROOT / "sweeps").glob("*.toml"))
 
 
@@ -41,12 +44,14 @@ def test_shards_partition_the_runs():
 
 
 def test_micro_sweep_end_to_end(tmp_path, capsys):
+    """Two toy runs through train.py child processes; their sizes are the other toy tests' (TOY, two
+    seeds), so the children load those programs from the compilation cache."""
     f = tmp_path / "micro.toml"
     f.write_text(
         'name = "micro"\nfigure = "test"\n'
-        '[defaults]\nenv = "ToyPointGoal"\nnum_envs = 4\ntotal_steps = 500\nchunk_steps = 250\ninitial_steps = 200\n'
-        'update_after = 200\neval_every = 250\neval_episodes = 2\nbatch_size = 64\nbuffer_size = 2000\n'
-        'val_buffer_size = 200\ncheckpoint_every = 250\nnum_seeds = 2\n'
+        '[defaults]\nenv = "ToyPointGoal"\nnum_envs = 5\ntotal_steps = 500\nchunk_steps = 250\ninitial_steps = 200\n'
+        'update_after = 400\neval_every = 250\neval_episodes = 2\nbatch_size = 64\nbuffer_size = 5000\n'
+        'val_buffer_size = 500\ncheckpoint_every = 250\nnum_seeds = 2\n'
         '[grid]\nalgo = ["opac2", "td3"]\n')
     out = tmp_path / "runs"
     assert sweep.main([str(f), "--out", str(out), "--extra=--no-progress"]) == 0
