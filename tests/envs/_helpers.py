@@ -53,10 +53,19 @@ def keys(seed: int = 0) -> jax.Array:
 
 def reset_batch(p: Programs, seed: int = 0):
     """Same as vmap(env.reset)(keys(seed)), through the shared programs."""
-    k12 = jax.vmap(jax.random.split)(keys(seed))  # env.reset: k1, k2 = split(key)
+    return reset_from_keys(p, keys(seed))
+
+
+def reset_from_keys(p: Programs, env_keys: jax.Array):
+    """Same as vmap(env.reset)(env_keys) for up to BATCH raw keys, through the shared programs (the batch
+    is padded with copies of the last key, and the padding dropped from the result)."""
+    n = env_keys.shape[0]
+    padded = jnp.concatenate([env_keys, jnp.broadcast_to(env_keys[-1], (BATCH - n,) + env_keys.shape[1:])])
+    k12 = jax.vmap(jax.random.split)(padded)  # env.reset: k1, k2 = split(key)
     layout = dict(p.sample_layout(k12[:, 0]))
     assert bool(layout.pop("ok").all())  # reset_to ignores "ok"; dropped so all callers share one program
-    return p.reset_to(k12[:, 1], layout)
+    state = p.reset_to(k12[:, 1], layout)
+    return state if n == BATCH else jax.tree.map(lambda v: v[:n], state)
 
 
 def tile(tree, n: int = BATCH):

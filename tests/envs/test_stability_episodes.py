@@ -1,5 +1,7 @@
 """The stability run as whole episodes (envs_mjx/stability_episodes.py): the equivalence it rests on,
-and its bookkeeping. PointGoal2 with 5-step episodes keeps the compiled parts cheap."""
+and its bookkeeping. PointGoal2 with 5-step episodes keeps the compiled parts cheap; the fresh reset
+runs through the env tests' shared PointGoal2 programs (tests/envs/_helpers.py: a reset does not
+depend on the episode length)."""
 
 import json
 import time
@@ -12,6 +14,8 @@ import envs_mjx
 from envs_mjx import stability_episodes as se
 from envs_mjx.fidelity_robots import random_action_program
 
+from . import _helpers as H
+
 
 def _short(steps: int):
     env = envs_mjx.make("PointGoal2")
@@ -19,6 +23,7 @@ def _short(steps: int):
     return env
 
 
+@pytest.mark.mjx_env("PointGoal2")
 def test_an_ended_episode_restarts_exactly_as_a_fresh_reset():
     """64 envs x 10,000 steps = 640 episodes only if nothing outlives a reset: the state after the
     auto-reset must equal a fresh reset from the same keys: integers and keys exactly, floats to
@@ -29,7 +34,7 @@ def test_an_ended_episode_restarts_exactly_as_a_fresh_reset():
     reset, run = random_action_program(env, 2, 5)
     state, keys = reset(jax.random.PRNGKey(3))
     (after, _), _ = run((state, keys), jax.random.key(7))  # the 5th step ends both episodes
-    fresh = jax.jit(jax.vmap(env.reset))(jax.vmap(jax.random.split)(keys)[:, 0])  # keys unused until then
+    fresh = H.reset_from_keys(H.programs("PointGoal2"), jax.vmap(jax.random.split)(keys)[:, 0])  # keys unused until then
     assert not np.array_equal(np.asarray(after.info["final_obs"]), np.asarray(after.obs))  # it did reset
     for name in ("data", "obs", "info"):
         a, b = getattr(after, name), getattr(fresh, name)
@@ -45,6 +50,7 @@ def test_an_ended_episode_restarts_exactly_as_a_fresh_reset():
                 np.testing.assert_array_equal(x, y, err_msg=where)
 
 
+@pytest.mark.mjx_env("PointGoal2")
 def test_blocks_run_whole_episodes_with_their_seeds_and_stop_at_the_budget():
     rows = []
     se.run_blocks("PointGoal2", [2, 2], [1000, 1001], 5, time.time() + 1e6, rows.append, env=_short(5))

@@ -2,10 +2,12 @@
 stopping and resuming from its state file must not change what it computes."""
 
 import numpy as np
+import pytest
 
 from envs_mjx.fidelity_robots import stability
 
 
+@pytest.mark.mjx_env("PointGoal2")  # in the worker of the other PointGoal2 tests
 def test_a_resumed_stability_run_equals_one_run_straight_through(tmp_path):
     """The 64 x 10,000 run is cut into device calls: stopping after 10 steps and resuming from the
     state file (shapes only, no reset compiled) must end where one 20-step run ends, bit for bit.
