@@ -42,7 +42,9 @@ class MemberState:
     diverged_step: jax.Array
 
 
-DIVERGENCE_REASONS = {1: "a loss or parameter became non-finite", 2: "the env state (observation) became non-finite"}
+DIVERGENCE_REASONS = {1: "a loss or parameter became non-finite", 2: "the env state (observation) became non-finite",
+                      3: "the physics engine's contact or constraint buffers overflowed (raise --physics "
+                         "naconmax=... / njmax=..., per env)"}
 
 
 @struct.dataclass
@@ -206,8 +208,12 @@ class Trainer:
 
     def _guard_env(self, members: MemberState, step: jax.Array) -> MemberState:
         bad_obs = jnp.logical_not(jnp.all(jnp.isfinite(members.env.obs), axis=(1, 2)))
-        newly = jnp.logical_and(members.diverged == 0, bad_obs)
-        diverged = jnp.where(newly, 2, members.diverged)
+        overflow = members.env.metrics.get("physics_overflow")
+        bad_physics = (jnp.zeros_like(bad_obs) if overflow is None  # the toy env has no engine
+                       else jnp.any(overflow > 0, axis=1))
+        reason = jnp.where(bad_physics, 3, jnp.where(bad_obs, 2, 0))
+        newly = jnp.logical_and(members.diverged == 0, reason > 0)
+        diverged = jnp.where(newly, reason, members.diverged)
         first = jnp.logical_and(diverged > 0, members.diverged_step < 0)
         return members.replace(diverged=diverged, diverged_step=jnp.where(first, step, members.diverged_step))
 

@@ -113,8 +113,8 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     from opac2_jax.evaluation import Evaluator
     from opac2_jax.loop import DIVERGENCE_REASONS, Trainer
 
-    env = setup.make_env(cfg.env, physics)
     algo, algo_config, members, hparams = setup.build_algorithm(cfg)
+    env = setup.make_env(cfg.env, physics, setup.worlds_per_call(cfg, len(members)))
     if cfg.resume is not None:
         run_dir = cfg.resume
         if not rundir.checkpoints_dir(run_dir).exists():

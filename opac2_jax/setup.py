@@ -33,8 +33,10 @@ def parse_physics(text: str) -> dict[str, Any]:
         raise ConfigError(f"--physics: {exc}")
 
 
-def make_env(name: str, physics: dict[str, Any]) -> Env:
-    """A Safety Gym task from envs_mjx, or the toy env of the tests."""
+def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
+    """A Safety Gym task from envs_mjx, or the toy env of the tests.
+
+    `nworld`: the most envs one vmapped call steps (MuJoCo Warp sizes its shared contact pool by it)."""
     if name in cfg_lib.TEST_ENVS:
         if physics:
             raise ConfigError(f"--physics does not apply to {name}")
@@ -42,9 +44,15 @@ def make_env(name: str, physics: dict[str, Any]) -> Env:
         return ToyPointGoal()
     import envs_mjx
     try:
-        return envs_mjx.make(name, **physics)
+        return envs_mjx.make(name, nworld=nworld, **physics)
     except (ValueError, TypeError, NotImplementedError) as exc:
         raise ConfigError(str(exc).splitlines()[0])
+
+
+def worlds_per_call(cfg: TrainConfig, num_members: int) -> int:
+    """Envs stepped by the largest vmapped call of a run: the training chunk's (members x num_envs) or
+    the evaluator's (members x 2 x eval_episodes: stochastic and mean-action episodes side by side)."""
+    return num_members * max(cfg.num_envs, 2 * cfg.eval_episodes)
 
 
 def build_members(cfg: TrainConfig) -> list[dict[str, Any]]:
