@@ -54,7 +54,7 @@ class Physics:
     eulerdamp: bool = True  # MuJoCo default: implicit joint damping in Euler
     # Engine: "jax" (MJX's JAX engine), "warp" (MuJoCo Warp, `pip install -e '.[warp]'`) or "auto"
     # (warp on a CUDA GPU where warp-lang imports, else jax); resolved by `resolve`.
-    impl: str = "jax"
+    impl: str = "auto"
     # Warp buffers: contacts and constraint rows per world; None: sized from the scene (`warp_sizes`).
     naconmax: int | None = None
     njmax: int | None = None
