@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
@@ -19,9 +20,12 @@ STEPS = 30
 
 
 def _push_rollout(impl: str, **options):
-    """The Point drives straight into a vase for STEPS steps (world 0) or stays clear of it (world 1)."""
+    """The Point drives straight into a vase for STEPS steps (world 0) or stays clear of it (world 1).
+
+    The vase sits 6 cm off the robot's line, so the push deflects it to one side; a head-on push is
+    an unstable balance whose side float rounding picks, differently in each engine."""
     env = envs_mjx.make("PointGoal2", impl=impl, nworld=N, **options)
-    layouts = [parked_layout(env, vases=[(0.35, 0.0)]), parked_layout(env, vases=[(-1.5, 1.5)])]
+    layouts = [_layout(env, 0), _layout(env, 1)]
     layout = jax.tree.map(lambda *v: jnp.stack(v), *layouts)
     state = jax.jit(jax.vmap(env.reset_to))(jnp.stack([jax.random.PRNGKey(i) for i in range(N)]), layout)
     action = jnp.tile(jnp.array([1.0, 0.0], jnp.float32), (N, 1))
@@ -37,20 +41,47 @@ def _push_rollout(impl: str, **options):
     return env, roll(state)
 
 
-CONVERGED = {"iterations": 50, "ls_iterations": 20}  # both engines solve each contact to convergence
+def _layout(env, world: int):
+    return parked_layout(env, vases=[(0.35, 0.06)] if world == 0 else [(-1.5, 1.5)])
+
+
+def _c_push(env) -> tuple[np.ndarray, np.ndarray]:
+    """World 0's push in MuJoCo C (float64) on the same compiled scene: SG's step loop."""
+    state = jax.jit(env.reset_to)(jax.random.PRNGKey(0), _layout(env, 0))
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:], d.mocap_pos[:], d.mocap_quat[:] = (np.asarray(x) for x in (
+        state.data.qpos, state.data.mocap_pos, state.data.mocap_quat))
+    mujoco.mj_forward(m, d)
+    vase, robot, vases = int(env.task.vase_qpos[0]), [], []
+    for _ in range(STEPS):
+        d.ctrl[:] = (1.0, 0.0)
+        for _ in range(env.physics.substeps):
+            mujoco.mj_step(m, d)
+        mujoco.mj_forward(m, d)
+        robot.append(d.qpos[:2].copy())
+        vases.append(d.qpos[vase:vase + 2].copy())
+    return np.array(robot), np.array(vases)
+
+
+CONVERGED = {"iterations": 50, "ls_iterations": 20}  # every engine solves each contact to convergence
 
 
 @pytest.fixture(scope="module")
 def rollouts():
-    return {impl: _push_rollout(impl, **CONVERGED)[1] for impl in ("jax", "warp")}
+    out = {impl: _push_rollout(impl, **CONVERGED) for impl in ("jax", "warp")}
+    return {"c": _c_push(out["jax"][0]), **{impl: r for impl, (_, r) in out.items()}}
 
 
-def test_warp_pushes_the_vase_like_the_jax_engine(rollouts):
-    (robot_j, vase_j, m_j), (robot_w, vase_w, m_w) = rollouts["jax"], rollouts["warp"]
-    assert float(jnp.abs(vase_j[-1, 0] - vase_j[0, 0]).max()) > 0.02  # the vase is really pushed
-    # Same scene, same solver settings, two engines: the same trajectory to 1 cm over 30 steps (0.6 s).
-    np.testing.assert_allclose(np.asarray(robot_w), np.asarray(robot_j), atol=0.01)
-    np.testing.assert_allclose(np.asarray(vase_w), np.asarray(vase_j), atol=0.01)
+def test_warp_pushes_the_vase_like_mujoco_c(rollouts):
+    (robot_c, vase_c), (robot_j, vase_j, m_j), (robot_w, vase_w, m_w) = (rollouts[k] for k in ("c", "jax", "warp"))
+    assert float(np.abs(vase_c[-1] - vase_c[0]).max()) > 0.2  # the vase is really pushed (25 cm)
+    # Same scene and solver settings, 30 steps (0.6 s) of pushing. The robot agrees to < 1 mm in both
+    # engines; the sliding vase to 0.7 cm in Warp and 2.0 cm in the JAX engine (docs/fidelity.md, 10).
+    np.testing.assert_allclose(np.asarray(robot_w[:, 0]), robot_c, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(robot_j[:, 0]), robot_c, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(vase_w[:, 0]), vase_c, atol=0.01)
+    np.testing.assert_allclose(np.asarray(vase_j[:, 0]), vase_c, atol=0.025)
     for term in ("cost_vases_contact", "cost_vases_velocity"):
         hit_j, hit_w = np.asarray(m_j[term] > 0), np.asarray(m_w[term] > 0)
         assert hit_j[:, 0].any() and not hit_j[:, 1].any()
