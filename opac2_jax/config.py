@@ -100,6 +100,9 @@ class TrainConfig:
     """Also write TensorBoard event files."""
     progress: bool = True
     """Show a progress bar."""
+    first_chunk_timeout: float = 1800.0
+    """Seconds from start until the first chunk must have finished (init, compile, first chunk); past
+    it the run prints what it is waiting on and exits with code 4 instead of hanging. 0 turns it off."""
     # Hyperparameter overrides: a value or a comma-separated list of values (each list entry is a member).
     lr: Optional[str] = None
     """Learning rate of every network (default 1e-4; 5e-5 for Doggo)."""
@@ -172,7 +175,8 @@ def validate(cfg: TrainConfig) -> None:
                  "eval_episodes", "val_buffer_size", "keep_checkpoints"):
         if getattr(cfg, name) <= 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
-    for name in ("initial_steps", "update_after", "eval_every", "reset_every", "checkpoint_every"):
+    for name in ("initial_steps", "update_after", "eval_every", "reset_every", "checkpoint_every",
+                 "first_chunk_timeout"):
         if getattr(cfg, name) < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(cfg, name)}")
     if cfg.chunk_steps < cfg.num_envs:

@@ -16,10 +16,11 @@ import numpy as np
 
 from opac2_jax import config as cfg_lib
 from opac2_jax.config import ConfigError, TrainConfig
+from opac2_jax.watchdog import Watchdog
 
 # Settings that may differ between a run and its resume.
 RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
-             "distributed"}
+             "distributed", "first_chunk_timeout"}
 
 
 # ---------------------------------------------------------------------------------- config & members
@@ -112,6 +113,7 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
                                tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
+                               first_chunk_timeout=cli.first_chunk_timeout,
                                # the saved topology unless the command line names another
                                devices=cli.devices if cli.devices != default.devices else saved.devices,
                                distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
@@ -184,7 +186,19 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         cfg = resolve_resume(cfg)
     cfg_lib.validate(cfg)
     physics = parse_physics(cfg.physics)
+    watchdog = Watchdog(cfg.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
+    try:
+        return _run(cfg, physics, watchdog)
+    finally:
+        watchdog.finish()
 
+
+def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathlib.Path:
+    """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
+    from opac2_jax import cpu_pool
+
+    watchdog.enter("importing JAX and joining the devices")
+    cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
     import jax
 
     from opac2_jax import distributed as dist
@@ -199,6 +213,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     from opac2_jax.loop import DIVERGENCE_REASONS, LoopSpec, Trainer
     from opac2_jax.records import RunWriter
 
+    watchdog.enter("building the env")
     env = make_env(cfg.env, physics)
     algo, algo_config, members, hparams = algo_setup(cfg)
     if cfg.resume is not None:
@@ -210,6 +225,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     if dist.process_count() > 1 and cfg.out is None:
         raise ConfigError("--out is required under jax.distributed (every process must name the same directory)")
     run_dir = prepare_run_dir(cfg, modify=False)
+    watchdog.enter("the other processes (run directory)")
     dist.barrier("run directory checked")
     if dist.is_primary():
         prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen above, once
@@ -231,12 +247,14 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     from opac2_jax.sharding import init_state, make_mesh
 
     mesh = make_mesh(cfg.devices, len(members))
+    watchdog.enter(f"the initial state (Trainer.init on {1 if mesh is None else mesh.size} device(s))")
     state = init_state(trainer, keys, stacked, mesh)
     jax.block_until_ready(state)
     owned = dist.owned_members(mesh, len(members))  # the members whose metrics this process writes
     checkpointer = Checkpointer(run_dir, cfg.keep_checkpoints, cfg.buffer_checkpoint) if cfg.checkpoint_every else None
     resumed_from = None
     if cfg.resume is not None:
+        watchdog.enter("restoring the checkpoint")
         try:
             state, meta = checkpointer.restore(state) if checkpointer else (None, None)
         except CheckpointError as exc:
@@ -280,6 +298,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     t_compile = time.time()
     eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
     eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
+    watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
     chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, with_eval=will_eval)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
@@ -293,6 +312,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     final_eval: list[dict] | None = None
     reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
     stop = False
+    watchdog.enter("the first chunk")
     try:
         while step < cfg.total_steps and not stop:
             t = time.time()
@@ -300,6 +320,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
             # one gather per chunk (an all-gather between processes under jax.distributed)
             metrics, diverged, diverged_step = dist.gather(
                 (metrics, state.members.diverged, state.members.diverged_step))
+            watchdog.finish()
             dt = time.time() - t
             train_s += dt
             step = int(state.step)

@@ -20,6 +20,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+from opac2_jax import cpu_pool
 from opac2_jax.config import ConfigError
 
 
@@ -41,6 +42,7 @@ def make_mesh(devices: str, num_members: int) -> Mesh | None:
     if num_members % n:
         raise ConfigError(f"{num_members} members do not divide over {n} devices; "
                           f"use a member count that is a multiple of {n}, or --devices with a divisor of {num_members}")
+    cpu_pool.check(available[:n])
     return Mesh(available[:n], ("members",))
 
 

@@ -3,10 +3,13 @@
 import json
 import sys
 
-import jax
+from opac2_jax import cpu_pool
 
-from opac2_jax.sharding import init_state, make_mesh
-from tests.train._util import TOY, run_train
+cpu_pool.ensure()  # before anything starts the CPU backend, as train.py does
+import jax  # noqa: E402
+
+from opac2_jax.sharding import init_state, make_mesh  # noqa: E402
+from tests.train._util import TOY, run_train  # noqa: E402
 
 out = sys.argv[1]
 assert len(jax.devices()) == 4, jax.devices()

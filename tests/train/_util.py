@@ -17,6 +17,12 @@ SMOKE = ["--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-
          "--initial-steps", "500", "--update-after", "500", "--eval-every", "1000", "--eval-episodes", "1",
          "--batch-size", "64", "--buffer-size", "4000", "--val-buffer-size", "200", "--no-progress"]
 
+# SAC on PointGoal2 with its members on two devices (test_sharding.py): 2 chunks of 100 steps, one evaluation.
+SHARDED_MJX = ["--algo", "sac", "--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "100",
+               "--initial-steps", "100", "--update-after", "100", "--eval-every", "200", "--eval-episodes", "1",
+               "--batch-size", "32", "--buffer-size", "1000", "--val-buffer-size", "100", "--checkpoint-every", "100",
+               "--no-progress"]
+
 NONDETERMINISTIC = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 
 

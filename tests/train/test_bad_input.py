@@ -26,6 +26,7 @@ CASES = {
     "bad_hparam_list": ["--beta", "0,x"],
     "resume_and_overwrite": ["--resume", "somewhere", "--overwrite"],
     "bad_physics": ["--physics", "timestep"],
+    "negative_timeout": ["--first-chunk-timeout", "-1"],
 }
 
 

@@ -1,5 +1,6 @@
 """The member axis sharded over fake CPU devices equals the 1-device run and resumes, in one process
-(4 devices) and over two jax.distributed processes (2 devices each)."""
+(4 devices) and over two jax.distributed processes (2 devices each), on the toy env and on PointGoal2
+(whose MJX solver runs LAPACK kernels on the CPU backend's shared thread pool)."""
 
 from __future__ import annotations
 
@@ -80,3 +81,16 @@ def test_two_processes_resume(sharded):
     for k in range(4):
         for kind in ("metrics", "eval"):
             assert_records_close(records(run, k, kind), records(out / "one", k, kind))
+
+
+def test_pointgoal2_two_fake_devices(tmp_path):
+    """A real MJX env sharded over 2 devices finishes, matches 1 device and resumes exactly."""
+    res = subprocess.run([sys.executable, str(ROOT / "tests" / "train" / "_sharded_mjx_run.py"), str(tmp_path)],
+                         cwd=ROOT, env=_env(2), capture_output=True, text=True, timeout=1500)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    for k in range(2):
+        for kind in ("metrics", "eval"):
+            assert_records_close(records(tmp_path / "two", k, kind), records(tmp_path / "one", k, kind))
+            assert comparable(records(tmp_path / "part", k, kind)) == comparable(records(tmp_path / "two", k, kind))
+    assert [r["step"] for r in records(tmp_path / "two", 0)] == [100, 200]
+    assert json.loads((tmp_path / "two" / "config.json").read_text())["devices"] == 2
