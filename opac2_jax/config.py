@@ -69,10 +69,12 @@ class TrainConfig:
     update_after: int = 1_000
     """Env steps per member before the first gradient update (Spinning Up's default; the paper is silent)."""
     chunk_steps: int = 10_000
-    """Env steps per member between two returns to Python (logging, eval, checkpoints); rounded down
-    to a multiple of --num-envs. A run stops at the first chunk end at or past --total-steps."""
+    """Env steps per member between two metric records (and the earliest points for evaluations and
+    checkpoints); rounded down to a multiple of --num-envs. Device calls inside a chunk are sized to
+    a few seconds each, so progress shows early; the last chunk is shortened to end at --total-steps
+    (rounded up to a multiple of --num-envs)."""
     eval_every: int = 50_000
-    """Env steps per member between evaluations; 0 turns evaluation off."""
+    """Env steps per member between evaluations; every run also ends with one. 0 turns evaluation off."""
     eval_episodes: int = 4
     """Evaluation episodes per member and per mode (stochastic and mean action)."""
     val_fraction: float = 0.05

@@ -1,7 +1,8 @@
 """The training loop: one jitted chunk that steps the envs, fills the buffers and updates, per member.
 
 Members (seeds × hyperparameter combinations) are a leading array axis, vmapped inside the chunk.
-The chunk is a `lax.scan` over iterations; each iteration acts in `num_envs` envs per member,
+A chunk is a loop over iterations (`chunk` a fixed-length scan, `iterations` a loop of a given
+count that train.py calls); each iteration acts in `num_envs` envs per member,
 stores the transitions and runs `num_envs × utd` gradient updates. Python runs only between
 chunks (logging, evaluation, checkpoints). Conditions that are the same for every member (random
 exploration phase, update start, validation routing, auto-reset) are decided once per iteration
@@ -92,6 +93,7 @@ class Trainer:
         self.spec = spec
         self.init = jax.jit(self._init)
         self.chunk = jax.jit(self._chunk, donate_argnums=0)
+        self.iterations = jax.jit(self._iterations, donate_argnums=0)
 
     # ------------------------------------------------------------------ init
     def _init_member(self, key: jax.Array, hparams: Any) -> MemberState:
@@ -240,21 +242,40 @@ class Trainer:
         state, per_iter = jax.lax.scan(self._iteration, state, None, length=self.spec.chunk_iterations)
         return state, summarize(per_iter)
 
+    def _iterations(self, state: LoopState, count: jax.Array) -> tuple[LoopState, dict]:
+        """Run the first `count` (traced, at most `chunk_iterations`) iterations; return their per-iteration
+        metrics, rows [chunk_iterations, members] of which only the first `count` are meaningful.
+
+        One program serves every length (a shortened last chunk, time-sized calls): `count` is an
+        argument and bounds a `fori_loop`. The host summarizes the rows, so the records do not depend
+        on how a window of iterations was split into calls."""
+        shapes = jax.eval_shape(self._iteration, state, None)[1]
+        rows = jax.tree.map(lambda s: jnp.full((self.spec.chunk_iterations,) + s.shape, jnp.nan, s.dtype), shapes)
+
+        def body(i, carry):
+            st, rows = carry
+            st, metrics = self._iteration(st, None)
+            return st, jax.tree.map(lambda r, m: r.at[i].set(m), rows, metrics)
+
+        return jax.lax.fori_loop(0, count, body, (state, rows))
+
 
 EPISODE_KEYS = ("episodes", "incentive", "cost", "reward", "goals", "length")
 
 
-def summarize(per_iter: dict) -> dict:
-    """Reduce [iterations, members] metrics: episode sums become per-episode means, update metrics nan-means."""
+def summarize(per_iter: dict, xp: ModuleType = jnp) -> dict:
+    """Reduce [iterations, members] metrics: episode sums become per-episode means, update metrics nan-means.
+
+    `xp` is jax.numpy inside a program or numpy on the host (the same arithmetic either way)."""
     out = {}
     n_ep = per_iter["episodes"].sum(0)
-    safe = jnp.maximum(n_ep, 1.0)
+    safe = xp.maximum(n_ep, 1.0)
     for k in EPISODE_KEYS[1:]:
-        out[f"train/episode_{k}"] = jnp.where(n_ep > 0, per_iter[k].sum(0) / safe, jnp.nan)
+        out[f"train/episode_{k}"] = xp.where(n_ep > 0, per_iter[k].sum(0) / safe, xp.nan)
     out["train/episodes"] = n_ep
     out["updates"] = per_iter["updates"].sum(0)
     for k, v in per_iter.items():
         if k in EPISODE_KEYS or k == "updates":
             continue
-        out[k] = jnp.nanmean(v, axis=0)
+        out[k] = xp.nanmean(v, axis=0)
     return out

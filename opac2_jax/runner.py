@@ -10,6 +10,7 @@ import pathlib
 import signal
 import sys
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -210,7 +211,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
     jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
     from opac2_jax.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.evaluation import Evaluator
-    from opac2_jax.loop import DIVERGENCE_REASONS, LoopSpec, Trainer
+    from opac2_jax.loop import DIVERGENCE_REASONS, LoopSpec, Trainer, summarize
     from opac2_jax.records import RunWriter
 
     watchdog.enter("building the env")
@@ -288,18 +289,24 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
     if resumed_from is not None:
         writer.trim(resumed_from)
 
-    steps_per_chunk = iters * cfg.num_envs
+    window = iters * cfg.num_envs  # env steps per member between two records (--chunk-steps)
     step = int(state.step)
+    # The run stops exactly at --total-steps, rounded up to whole iterations of num_envs steps.
+    end_step = math.ceil(cfg.total_steps / cfg.num_envs) * cfg.num_envs
+    if end_step != cfg.total_steps and primary:
+        print(f"[opac2-jax] --total-steps {cfg.total_steps} is not a multiple of --num-envs {cfg.num_envs}: "
+              f"the run stops at {end_step:,} steps", flush=True)
     next_eval = _next_multiple(step, cfg.eval_every)
-    # The run ends at the first chunk end at or past total_steps; evaluate only if one falls before.
-    last_step = step + max(0, math.ceil((cfg.total_steps - step) / steps_per_chunk)) * steps_per_chunk
-    will_eval = next_eval <= last_step
+    will_eval = bool(cfg.eval_every) and step < end_step  # every run ends with an evaluation
+    if resumed_from is not None and cfg.eval_every and resumed_from % cfg.eval_every:
+        for f in writer.eval:  # the final evaluation of the stopped run, off the schedule of an uninterrupted one
+            f.trim(resumed_from - 1)
 
     t_compile = time.time()
     eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
     eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
     watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
-    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, with_eval=will_eval)
+    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, mesh, with_eval=will_eval)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
           f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
@@ -308,29 +315,41 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
     eval_s = 0.0
-    progress = _Progress(cfg.total_steps, step, enabled=cfg.progress and primary, quiet=not primary)
+    progress = _Progress(end_step, step, enabled=cfg.progress and primary, quiet=not primary)
     final_eval: list[dict] | None = None
     reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
     stop = False
+    sizer = CallSizer(iters)
     watchdog.enter("the first chunk")
     try:
-        while step < cfg.total_steps and not stop:
-            t = time.time()
-            state, metrics = chunk(state)
-            # one gather per chunk (an all-gather between processes under jax.distributed)
-            metrics, diverged, diverged_step = dist.gather(
-                (metrics, state.members.diverged, state.members.diverged_step))
-            watchdog.finish()
+        while step < end_step and not stop:
+            window_end = min(end_step, _next_multiple(step, window))
+            t, rows = time.time(), []
+            while step < window_end:
+                count = sizer.next((window_end - step) // cfg.num_envs)
+                tc = time.time()
+                state, per_iter = chunk(state, np.int32(count))
+                per_iter = dist.gather(per_iter)  # an all-gather between processes under jax.distributed
+                sizer.record(count, time.time() - tc)
+                watchdog.finish()
+                rows.append({k: v[:count] for k, v in per_iter.items()})
+                step += count * cfg.num_envs
+                progress.advance(step)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # nan-means of metrics with no finite value
+                metrics = summarize({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}, xp=np)
+            diverged, diverged_step = dist.gather((state.members.diverged, state.members.diverged_step))
             dt = time.time() - t
             train_s += dt
-            step = int(state.step)
-            metrics["perf/env_steps_per_s"] = np.full(len(members), steps_per_chunk / dt)
+            metrics["perf/env_steps_per_s"] = np.full(len(members), sum(len(r["updates"]) for r in rows)
+                                                      * cfg.num_envs / dt)
             metrics["perf/updates_per_s"] = metrics["updates"] / dt
             metrics["time"] = np.full(len(members), time.time() - t0)
             metrics["diverged"] = (diverged > 0).astype(float)
             writer.write("train", step, dist.rows(metrics, owned))
             progress.update(step, metrics)
-            if cfg.eval_every and step >= next_eval:
+            stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
+            if cfg.eval_every and (step >= next_eval or (step >= end_step and not stop)):
                 te = time.time()
                 eval_keys = np.asarray(jax.random.split(jax.random.fold_in(eval_key, step), len(members)))
                 ev = dist.gather(evaluate(state.members.train, state.members.val_buffer, eval_keys))
@@ -348,8 +367,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
                           f"{int(diverged_step[k])}: {DIVERGENCE_REASONS[int(diverged[k])]}; "
                           "its last finite state is kept", file=sys.stderr, flush=True)
             stop_diverged = bool(newly) and not cfg.drop_diverged
-            stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
-            if checkpointer and (step >= next_ckpt or stop or step >= cfg.total_steps or newly):
+            if checkpointer and (step >= next_ckpt or stop or step >= end_step or newly):
                 checkpointer.save(state, {"step": step})
                 next_ckpt = _next_multiple(step, cfg.checkpoint_every)
             if stop_diverged:
@@ -374,6 +392,28 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
     return run_dir
 
 
+class CallSizer:
+    """How many iterations the next call of the chunk program runs: about CALL_SECONDS of device time.
+
+    The first call runs one iteration, so the first progress arrives after seconds whatever the
+    device; later calls scale by the last call's time per iteration, within 1..`most`. Only the
+    count changes (a program argument), never the program."""
+
+    CALL_SECONDS = 5.0
+
+    def __init__(self, most: int):
+        self.most = most
+        self._per_iteration: float | None = None
+
+    def next(self, left: int) -> int:
+        if self._per_iteration is None:
+            return 1
+        return max(1, min(left, self.most, int(self.CALL_SECONDS / max(self._per_iteration, 1e-6))))
+
+    def record(self, count: int, seconds: float) -> None:
+        self._per_iteration = seconds / count
+
+
 def _next_multiple(step: int, every: int) -> int:
     return (step // every + 1) * every if every else math.inf
 
@@ -395,7 +435,7 @@ def _versions() -> dict[str, str]:
     return out
 
 
-def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, with_eval: bool):
+def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, mesh: Any, with_eval: bool):
     """Compile the training chunk and the evaluation side by side, before the first chunk runs.
 
     XLA compiles outside the GIL, so two threads overlap the two compiles (on the GPU runs of
@@ -403,8 +443,11 @@ def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.nda
     Returns (chunk, evaluate); evaluate is None when evaluation is off."""
     from concurrent.futures import ThreadPoolExecutor
 
+    from opac2_jax.sharding import iterations_program
+
     with ThreadPoolExecutor(max_workers=2) as pool:
-        chunk = pool.submit(lambda: trainer.chunk.lower(state).compile())
+        program = iterations_program(trainer, state, mesh)
+        chunk = pool.submit(lambda: program.lower(state, np.int32(0)).compile())
         evaluate = pool.submit(lambda: evaluator.evaluate.lower(
             state.members.train, state.members.val_buffer, eval_keys).compile()) if with_eval else None
         return chunk.result(), (evaluate.result() if evaluate is not None else None)
@@ -429,14 +472,19 @@ def print_config(record: dict[str, Any]) -> None:
 
 
 class _Progress:
-    """A rich progress bar with env-steps/s, updates/s and ETA, plus one line per chunk."""
+    """A rich progress bar with env-steps/s, updates/s and ETA on a terminal, plain progress lines
+    every PLAIN_EVERY_S seconds otherwise (a log file), plus one line per chunk."""
+
+    PLAIN_EVERY_S = 30.0
 
     def __init__(self, total: int, start: int, enabled: bool, quiet: bool = False):
         self.enabled = enabled
         self.quiet = quiet  # processes other than 0 print nothing per chunk
         self.total = total
         self._bar = None
-        if enabled:
+        self._start, self._t_start = start, time.time()
+        self._t_plain = self._t_start
+        if enabled and sys.stdout.isatty():
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
             self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                                  TextColumn("{task.completed:,}/{task.total:,} steps"),
@@ -444,6 +492,20 @@ class _Progress:
                                  TimeRemainingColumn())
             self._task = self._bar.add_task("training", total=total, completed=start, sps=0.0, ups=0.0)
             self._bar.start()
+
+    def advance(self, step: int) -> None:
+        """After every call of the chunk program: move the bar, or print a plain line when one is due."""
+        if self._bar is not None:
+            self._bar.update(self._task, completed=min(step, self.total))
+            return
+        now = time.time()
+        if not self.enabled or self.quiet or now - self._t_plain < self.PLAIN_EVERY_S:
+            return
+        self._t_plain = now
+        rate = (step - self._start) / max(now - self._t_start, 1e-9)
+        eta = (self.total - step) / rate if rate > 0 else math.inf
+        print(f"progress {step:>9,}/{self.total:,} steps ({100 * step / self.total:.1f}%)  {rate:,.0f} env-steps/s  "
+              f"ETA {_duration(eta)}", flush=True)
 
     def _print(self, text: str) -> None:
         if self.quiet:
@@ -467,6 +529,13 @@ class _Progress:
     def close(self) -> None:
         if self._bar is not None:
             self._bar.stop()
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    m, sec = divmod(int(seconds), 60)
+    return f"{m // 60}:{m % 60:02d}:{sec:02d}"
 
 
 def _ms(x: np.ndarray) -> str:

@@ -72,3 +72,13 @@ def init_state(trainer: Any, keys: Any, hparams: Any, mesh: Mesh | None) -> Any:
     shardings = state_shardings(jax.eval_shape(trainer.init, keys, hparams), mesh)
     return jax.jit(trainer.init, out_shardings=shardings)(keys, hparams)
 
+
+
+def iterations_program(trainer: Any, state: Any, mesh: Mesh | None) -> Any:
+    """`Trainer.iterations`, jitted so that the state it returns keeps the placement it was given.
+
+    Left to itself, XLA returns zero-size leaves (MJX's empty fields, e.g. `act` of a model with no
+    actuator state) replicated, and the compiled program then refuses its own output as input."""
+    if mesh is None:
+        return trainer.iterations
+    return jax.jit(trainer._iterations, donate_argnums=0, out_shardings=(state_shardings(state, mesh), None))

@@ -1,0 +1,41 @@
+"""A run stops at --total-steps, ends with an evaluation whatever --eval-every is, and reports its
+progress on a steady clock when stdout is not a terminal."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from opac2_jax import runner
+from tests.train._util import TOY, records, run_train
+
+
+def test_stops_at_total_steps_with_a_final_evaluation(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(runner._Progress, "PLAIN_EVERY_S", 0.0)  # a plain line after every call
+    out = tmp_path / "run"
+    args = [a for a in TOY if a != "--no-progress"]
+    # 5 envs: 432 steps round up to 435, the second chunk is shortened, no evaluation is scheduled.
+    assert run_train("--algo", "sac", *args, "--total-steps", "432", "--eval-every", "100000", "--out", str(out)) == 0
+    printed = capsys.readouterr().out
+    assert "--total-steps 432 is not a multiple of --num-envs 5: the run stops at 435 steps" in printed
+    assert [r["step"] for r in records(out)] == [250, 435]
+    assert json.loads((out / "timing.json").read_text())["steps"] == 435
+    (ev,) = records(out, 0, "eval")
+    assert ev["step"] == 435
+    assert np.isfinite(ev["diag/q_error"])
+    assert "diag/td_val_mean" in ev  # None here: 435 steps leave fewer held-out transitions than a batch
+    lines = [ln for ln in printed.splitlines() if ln.startswith("progress ")]
+    assert lines and lines[-1].startswith("progress       435/435 steps (100.0%)"), lines
+
+
+def test_call_sizer_aims_at_a_few_seconds():
+    sizer = runner.CallSizer(most=100)
+    assert sizer.next(50) == 1  # first call: one iteration, whatever the device
+    sizer.record(1, runner.CallSizer.CALL_SECONDS / 20)
+    assert sizer.next(50) == 20
+    assert sizer.next(7) == 7  # never past the end of the window
+    sizer.record(20, 1e-9)
+    assert sizer.next(1000) == 100  # never more than one chunk
+    sizer.record(100, 1000.0)
+    assert sizer.next(1000) == 1
