@@ -17,9 +17,10 @@ SMOKE = ["--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-
          "--initial-steps", "500", "--update-after", "500", "--eval-every", "1000", "--eval-episodes", "1",
          "--batch-size", "64", "--buffer-size", "4000", "--val-buffer-size", "200", "--no-progress"]
 
-# SAC on PointGoal2 with its members on two devices (test_sharding.py): 2 chunks of 100 steps, one evaluation.
+# SAC on PointGoal2 with its members on two devices (test_sharding.py): 2 chunks of 100 steps; no evaluation,
+# whose MJX compile would double the test's cost (the toy-env sharded runs cover the sharded evaluation).
 SHARDED_MJX = ["--algo", "sac", "--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "100",
-               "--initial-steps", "100", "--update-after", "100", "--eval-every", "200", "--eval-episodes", "1",
+               "--initial-steps", "100", "--update-after", "100", "--eval-every", "0",
                "--batch-size", "32", "--buffer-size", "1000", "--val-buffer-size", "100", "--checkpoint-every", "100",
                "--no-progress"]
 

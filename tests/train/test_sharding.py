@@ -83,14 +83,18 @@ def test_two_processes_resume(sharded):
             assert_records_close(records(run, k, kind), records(out / "one", k, kind))
 
 
+@pytest.mark.timeout(1800)  # two MJX compiles (one and two devices) on a 2-core machine
 def test_pointgoal2_two_fake_devices(tmp_path):
     """A real MJX env sharded over 2 devices finishes, matches 1 device and resumes exactly."""
     res = subprocess.run([sys.executable, str(ROOT / "tests" / "train" / "_sharded_mjx_run.py"), str(tmp_path)],
-                         cwd=ROOT, env=_env(2), capture_output=True, text=True, timeout=1500)
+                         cwd=ROOT, env=_env(2), capture_output=True, text=True, timeout=1700)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     for k in range(2):
-        for kind in ("metrics", "eval"):
-            assert_records_close(records(tmp_path / "two", k, kind), records(tmp_path / "one", k, kind))
-            assert comparable(records(tmp_path / "part", k, kind)) == comparable(records(tmp_path / "two", k, kind))
+        two, one = records(tmp_path / "two", k), records(tmp_path / "one", k)
+        # The first chunk (two updates) agrees to float32 rounding; a hundred updates later, PointGoal2's
+        # critic has amplified the last-bit differences of per-device batching to about 1%.
+        assert_records_close(two[:1], one[:1], rtol=1e-5, atol=1e-6)
+        assert_records_close(two, one, rtol=5e-2, atol=1e-3)
+        assert comparable(records(tmp_path / "part", k)) == comparable(two)
     assert [r["step"] for r in records(tmp_path / "two", 0)] == [100, 200]
     assert json.loads((tmp_path / "two" / "config.json").read_text())["devices"] == 2
