@@ -65,10 +65,12 @@ class TrainConfig:
     update_after: int = 1_000
     """Env steps per member before the first gradient update (Spinning Up's default; the paper is silent)."""
     chunk_steps: int = 10_000
-    """Env steps per member between two returns to Python (logging, eval, checkpoints); rounded down
-    to a multiple of --num-envs. A run stops at the first chunk end at or past --total-steps."""
+    """Env steps per member between two metric records (and the earliest points for evaluations and
+    checkpoints); rounded down to a multiple of --num-envs. Device calls inside a chunk are sized to
+    a few seconds each, so progress shows early; the last chunk is shortened to end at --total-steps
+    (rounded up to a multiple of --num-envs)."""
     eval_every: int = 50_000
-    """Env steps per member between evaluations; 0 turns evaluation off."""
+    """Env steps per member between evaluations; every run also ends with one. 0 turns evaluation off."""
     eval_episodes: int = 4
     """Evaluation episodes per member and per mode (stochastic and mean action)."""
     val_fraction: float = 0.05
@@ -96,6 +98,9 @@ class TrainConfig:
     """Also write TensorBoard event files."""
     progress: bool = True
     """Show a progress bar."""
+    first_chunk_timeout: float = 1800.0
+    """Seconds from start until the first chunk must have finished (init, compile, first chunk); past
+    it the run prints what it is waiting on and exits with code 4 instead of hanging. 0 turns it off."""
     # Hyperparameter overrides: a value or a comma-separated list of values (each list entry is a member).
     lr: Optional[str] = None
     """Learning rate of every network (default 1e-4; 5e-5 for Doggo)."""
@@ -172,7 +177,8 @@ def validate(cfg: TrainConfig) -> None:
                  "eval_episodes", "val_buffer_size", "keep_checkpoints"):
         if getattr(cfg, name) <= 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
-    for name in ("initial_steps", "update_after", "eval_every", "reset_every", "checkpoint_every"):
+    for name in ("initial_steps", "update_after", "eval_every", "reset_every", "checkpoint_every",
+                 "first_chunk_timeout"):
         if getattr(cfg, name) < 0:
             raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(cfg, name)}")
     if cfg.chunk_steps < cfg.num_envs:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import pathlib
+import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -48,14 +51,19 @@ def print_config(record: dict[str, Any], run_dir: pathlib.Path) -> None:
 
 
 class Progress:
-    """A rich progress bar with env-steps/s, updates/s and ETA, plus one line per chunk."""
+    """A rich progress bar with env-steps/s, updates/s and ETA on a terminal, plain progress lines
+    every PLAIN_EVERY_S seconds otherwise (a log file), plus one line per chunk."""
+
+    PLAIN_EVERY_S = 30.0
 
     def __init__(self, total: int, start: int, enabled: bool, quiet: bool = False):
         self.enabled = enabled
         self.quiet = quiet  # processes other than 0 print nothing per chunk
         self.total = total
         self._bar = None
-        if enabled:
+        self._start, self._t_start = start, time.time()
+        self._t_plain = self._t_start
+        if enabled and sys.stdout.isatty():
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
             self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
                                  TextColumn("{task.completed:,}/{task.total:,} steps"),
@@ -63,6 +71,20 @@ class Progress:
                                  TimeRemainingColumn())
             self._task = self._bar.add_task("training", total=total, completed=start, sps=0.0, ups=0.0)
             self._bar.start()
+
+    def advance(self, step: int) -> None:
+        """After every call of the chunk program: move the bar, or print a plain line when one is due."""
+        if self._bar is not None:
+            self._bar.update(self._task, completed=min(step, self.total))
+            return
+        now = time.time()
+        if not self.enabled or self.quiet or now - self._t_plain < self.PLAIN_EVERY_S:
+            return
+        self._t_plain = now
+        rate = (step - self._start) / max(now - self._t_start, 1e-9)
+        eta = (self.total - step) / rate if rate > 0 else math.inf
+        print(f"progress {step:>9,}/{self.total:,} steps ({100 * step / self.total:.1f}%)  {rate:,.0f} env-steps/s  "
+              f"ETA {_duration(eta)}", flush=True)
 
     def _print(self, text: str) -> None:
         if self.quiet:
@@ -86,6 +108,13 @@ class Progress:
     def close(self) -> None:
         if self._bar is not None:
             self._bar.stop()
+
+
+def _duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    m, sec = divmod(int(seconds), 60)
+    return f"{m // 60}:{m % 60:02d}:{sec:02d}"
 
 
 def _ms(x: np.ndarray) -> str:

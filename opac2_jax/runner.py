@@ -8,6 +8,7 @@ import pathlib
 import signal
 import sys
 import time
+import warnings
 from typing import Any
 
 import numpy as np
@@ -15,10 +16,11 @@ import numpy as np
 from opac2_jax import config as cfg_lib
 from opac2_jax import rundir
 from opac2_jax.config import ConfigError, TrainConfig, config_from_json, config_to_json
+from opac2_jax.watchdog import Watchdog
 
 # Settings that may differ between a run and its resume.
 RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
-             "distributed"}
+             "distributed", "first_chunk_timeout"}
 
 
 # ---------------------------------------------------------------------------------- config & run directory
@@ -38,6 +40,7 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
                                tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
+                               first_chunk_timeout=cli.first_chunk_timeout,
                                # the saved topology unless the command line names another
                                devices=cli.devices if cli.devices != default.devices else saved.devices,
                                distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
@@ -95,13 +98,26 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     if cfg.resume is not None:
         cfg = resolve_resume(cfg)
     cfg_lib.validate(cfg)
+    from opac2_jax import setup
 
+    physics = setup.parse_physics(cfg.physics)
+    watchdog = Watchdog(cfg.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
+    try:
+        return _run(cfg, physics, watchdog)
+    finally:
+        watchdog.finish()
+
+
+def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathlib.Path:
+    """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
+    from opac2_jax import cpu_pool
+
+    watchdog.enter("importing JAX and joining the devices")
+    cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
     import jax
 
     from opac2_jax import distributed as dist
     from opac2_jax import setup
-
-    physics = setup.parse_physics(cfg.physics)
 
     dist.initialize(cfg.distributed)  # before anything touches a device
 
@@ -111,8 +127,9 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     from opac2_jax.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.console import Progress, print_config, print_summary
     from opac2_jax.evaluation import Evaluator
-    from opac2_jax.loop import DIVERGENCE_REASONS, Trainer
+    from opac2_jax.loop import DIVERGENCE_REASONS, Trainer, summarize
 
+    watchdog.enter("building the env")
     algo, algo_config, members, hparams = setup.build_algorithm(cfg)
     env = setup.make_env(cfg.env, physics, setup.worlds_per_call(cfg, len(members)))
     if cfg.resume is not None:
@@ -124,6 +141,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     if dist.process_count() > 1 and cfg.out is None:
         raise ConfigError("--out is required under jax.distributed (every process must name the same directory)")
     run_dir = prepare_run_dir(cfg, modify=False)
+    watchdog.enter("the other processes (run directory)")
     dist.barrier("run directory checked")
     if dist.is_primary():
         prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen above, once
@@ -139,12 +157,14 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     from opac2_jax.sharding import init_state, make_mesh
 
     mesh = make_mesh(cfg.devices, len(members))
+    watchdog.enter(f"the initial state (Trainer.init on {1 if mesh is None else mesh.size} device(s))")
     state = init_state(trainer, keys, stacked, mesh)
     jax.block_until_ready(state)
     owned = dist.owned_members(mesh, len(members))  # the members whose metrics this process writes
     checkpointer = Checkpointer(run_dir, cfg.keep_checkpoints, cfg.buffer_checkpoint) if cfg.checkpoint_every else None
     resumed_from = None
     if cfg.resume is not None:
+        watchdog.enter("restoring the checkpoint")
         try:
             state, meta = checkpointer.restore(state) if checkpointer else (None, None)
         except CheckpointError as exc:
@@ -174,17 +194,24 @@ def run(cfg: TrainConfig) -> pathlib.Path:
         except rundir.RunDirError as exc:
             raise ConfigError(f"--resume: {exc}")
 
-    steps_per_chunk = iters * cfg.num_envs
+    window = iters * cfg.num_envs  # env steps per member between two records (--chunk-steps)
     step = int(state.step)
+    # The run stops exactly at --total-steps, rounded up to whole iterations of num_envs steps.
+    end_step = math.ceil(cfg.total_steps / cfg.num_envs) * cfg.num_envs
+    if end_step != cfg.total_steps and primary:
+        print(f"[opac2-jax] --total-steps {cfg.total_steps} is not a multiple of --num-envs {cfg.num_envs}: "
+              f"the run stops at {end_step:,} steps", flush=True)
     next_eval = _next_multiple(step, cfg.eval_every)
-    # The run ends at the first chunk end at or past total_steps; evaluate only if one falls before.
-    last_step = step + max(0, math.ceil((cfg.total_steps - step) / steps_per_chunk)) * steps_per_chunk
-    will_eval = next_eval <= last_step
+    will_eval = bool(cfg.eval_every) and step < end_step  # every run ends with an evaluation
+    if resumed_from is not None and cfg.eval_every and resumed_from % cfg.eval_every:
+        for f in writer.eval:  # the final evaluation of the stopped run, off the schedule of an uninterrupted one
+            f.trim(resumed_from - 1)
 
     t_compile = time.time()
     eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
     eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
-    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, with_eval=will_eval)
+    watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
+    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, mesh, with_eval=will_eval)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
           f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
@@ -193,27 +220,41 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
     eval_s = 0.0
-    progress = Progress(cfg.total_steps, step, enabled=cfg.progress and primary, quiet=not primary)
+    progress = Progress(end_step, step, enabled=cfg.progress and primary, quiet=not primary)
     final_eval: list[dict] | None = None
     reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
     stop = False
+    sizer = CallSizer(iters)
+    watchdog.enter("the first chunk")
     try:
-        while step < cfg.total_steps and not stop:
-            t = time.time()
-            state, metrics = chunk(state)
-            # one gather per chunk (an all-gather between processes under jax.distributed)
-            metrics, diverged, diverged_step = dist.gather(
-                (metrics, state.members.diverged, state.members.diverged_step))
+        while step < end_step and not stop:
+            window_end = min(end_step, _next_multiple(step, window))
+            t, rows = time.time(), []
+            while step < window_end:
+                count = sizer.next((window_end - step) // cfg.num_envs)
+                tc = time.time()
+                state, per_iter = chunk(state, np.int32(count))
+                per_iter = dist.gather(per_iter)  # an all-gather between processes under jax.distributed
+                sizer.record(count, time.time() - tc)
+                watchdog.finish()
+                rows.append({k: v[:count] for k, v in per_iter.items()})
+                step += count * cfg.num_envs
+                progress.advance(step)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # nan-means of metrics with no finite value
+                metrics = summarize({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}, xp=np)
+            diverged, diverged_step = dist.gather((state.members.diverged, state.members.diverged_step))
             dt = time.time() - t
             train_s += dt
-            step = int(state.step)
-            metrics["perf/env_steps_per_s"] = np.full(len(members), steps_per_chunk / dt)
+            metrics["perf/env_steps_per_s"] = np.full(len(members), sum(len(r["updates"]) for r in rows)
+                                                      * cfg.num_envs / dt)
             metrics["perf/updates_per_s"] = metrics["updates"] / dt
             metrics["time"] = np.full(len(members), time.time() - t0)
             metrics["diverged"] = (diverged > 0).astype(float)
             writer.write("train", step, dist.rows(metrics, owned))
             progress.update(step, metrics)
-            if cfg.eval_every and step >= next_eval:
+            stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
+            if cfg.eval_every and (step >= next_eval or (step >= end_step and not stop)):
                 te = time.time()
                 eval_keys = np.asarray(jax.random.split(jax.random.fold_in(eval_key, step), len(members)))
                 ev = dist.gather(evaluate(state.members.train, state.members.val_buffer, eval_keys))
@@ -231,8 +272,7 @@ def run(cfg: TrainConfig) -> pathlib.Path:
                           f"{int(diverged_step[k])}: {DIVERGENCE_REASONS[int(diverged[k])]}; "
                           "its last finite state is kept", file=sys.stderr, flush=True)
             stop_diverged = bool(newly) and not cfg.drop_diverged
-            stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
-            if checkpointer and (step >= next_ckpt or stop or step >= cfg.total_steps or newly):
+            if checkpointer and (step >= next_ckpt or stop or step >= end_step or newly):
                 checkpointer.save(state, {"step": step})
                 next_ckpt = _next_multiple(step, cfg.checkpoint_every)
             if stop_diverged:
@@ -257,11 +297,33 @@ def run(cfg: TrainConfig) -> pathlib.Path:
     return run_dir
 
 
+class CallSizer:
+    """How many iterations the next call of the chunk program runs: about CALL_SECONDS of device time.
+
+    The first call runs one iteration, so the first progress arrives after seconds whatever the
+    device; later calls scale by the last call's time per iteration, within 1..`most`. Only the
+    count changes (a program argument), never the program."""
+
+    CALL_SECONDS = 5.0
+
+    def __init__(self, most: int):
+        self.most = most
+        self._per_iteration: float | None = None
+
+    def next(self, left: int) -> int:
+        if self._per_iteration is None:
+            return 1
+        return max(1, min(left, self.most, int(self.CALL_SECONDS / max(self._per_iteration, 1e-6))))
+
+    def record(self, count: int, seconds: float) -> None:
+        self._per_iteration = seconds / count
+
+
 def _next_multiple(step: int, every: int) -> int:
     return (step // every + 1) * every if every else math.inf
 
 
-def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, with_eval: bool):
+def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, mesh: Any, with_eval: bool):
     """Compile the training chunk and the evaluation side by side, before the first chunk runs.
 
     XLA compiles outside the GIL, so two threads overlap the two compiles (on the GPU runs of
@@ -269,8 +331,11 @@ def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.nda
     Returns (chunk, evaluate); evaluate is None when evaluation is off."""
     from concurrent.futures import ThreadPoolExecutor
 
+    from opac2_jax.sharding import iterations_program
+
     with ThreadPoolExecutor(max_workers=2) as pool:
-        chunk = pool.submit(lambda: trainer.chunk.lower(state).compile())
+        program = iterations_program(trainer, state, mesh)
+        chunk = pool.submit(lambda: program.lower(state, np.int32(0)).compile())
         evaluate = pool.submit(lambda: evaluator.evaluate.lower(
             state.members.train, state.members.val_buffer, eval_keys).compile()) if with_eval else None
         return chunk.result(), (evaluate.result() if evaluate is not None else None)

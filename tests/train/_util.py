@@ -26,6 +26,13 @@ SMOKE = ["--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-
 # in collection order, so each program is compiled once.
 TOY_GROUP = pytest.mark.xdist_group("toy-trainer")
 
+# SAC on PointGoal2 with its members on two devices (test_sharding.py): 2 chunks of 100 steps; no evaluation,
+# whose MJX compile would double the test's cost (the toy-env sharded runs cover the sharded evaluation).
+SHARDED_MJX = ["--algo", "sac", "--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "100",
+               "--initial-steps", "100", "--update-after", "100", "--eval-every", "0",
+               "--batch-size", "32", "--buffer-size", "1000", "--val-buffer-size", "100", "--checkpoint-every", "100",
+               "--no-progress"]
+
 NONDETERMINISTIC = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 
 
