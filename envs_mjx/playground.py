@@ -1,0 +1,108 @@
+"""The tasks as MuJoCo Playground envs, so Playground's wrappers and Brax's trainers run on them.
+
+    env = PlaygroundEnv(envs_mjx.make("PointGoal2"))
+    train_env = mujoco_playground.wrapper.wrap_for_brax_training(env, episode_length=1000)
+
+Needs the `playground` extra. The whole envs_mjx `State` (physics and task state together) is the
+Playground state's `data`, so the wrapper's auto-reset, which restores only `data` and `obs`,
+restores a consistent episode start. `reward` is the incentive; the 0/1 cost, each cost term and
+`goal_met` are in `metrics`; `done` is termination only and the 1000-step time limit is
+`info["truncation"]` (and `info["time_out"]`, for PPO's `bootstrap_on_timeout`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+from mujoco_playground import MjxEnv, State, render_array
+
+from envs_mjx.env import Env
+from envs_mjx.env import State as EnvState
+
+
+def _device_put_replicated(tree: Any, devices: Sequence[jax.Device]) -> Any:
+    """One copy of every leaf per device, stacked on a new leading axis (what pmap takes)."""
+    sharding = jax.sharding.NamedSharding(jax.sharding.Mesh(np.array(devices), ("d",)),
+                                          jax.sharding.PartitionSpec("d"))
+    return jax.tree.map(lambda x: jax.device_put(jnp.stack([jnp.asarray(x)] * len(devices)), sharding), tree)
+
+
+if not hasattr(jax, "device_put_replicated"):  # removed in JAX 0.10; Brax 0.14's trainers still call it
+    jax.device_put_replicated = _device_put_replicated
+
+
+def _metrics(inner: EnvState) -> dict[str, jax.Array]:
+    return {"cost": inner.cost, **inner.metrics}
+
+
+def _time_limit_info(inner: EnvState) -> dict[str, jax.Array]:
+    """The wrapper's EpisodeWrapper rewrites `truncation` with its own count, equal at 1000 steps."""
+    time_out = inner.truncated * (1.0 - inner.done)
+    return {"truncation": time_out, "time_out": time_out}
+
+
+class PlaygroundEnv(MjxEnv):
+    """An envs_mjx env behind Playground's `MjxEnv` interface; `data` holds the envs_mjx `State`."""
+
+    def __init__(self, env: Env):  # MjxEnv.__init__ only stores a config this env does not have
+        self.env = env
+        self.episode_length = env.episode_length
+
+    def reset(self, rng: jax.Array) -> State:
+        inner = self.env.reset(rng)
+        return State(data=inner, obs=inner.obs, reward=inner.reward, done=inner.done,
+                     metrics=_metrics(inner), info=_time_limit_info(inner))
+
+    def step(self, state: State, action: jax.Array) -> State:
+        inner = self.env.step(state.data, action)
+        # The wrappers add keys of their own to info and metrics (steps, eval reward, ...): kept.
+        info = {**state.info, **_time_limit_info(inner)}
+        metrics = {**state.metrics, **_metrics(inner)}
+        return State(data=inner, obs=inner.obs, reward=inner.reward, done=inner.done, metrics=metrics, info=info)
+
+    @property
+    def action_size(self) -> int:
+        return self.env.action_size
+
+    @property
+    def observation_size(self) -> int:  # MjxEnv's default would trace a reset to find it
+        return self.env.observation_size
+
+    @property
+    def dt(self) -> float:
+        return float(self.env.robot.control_dt)
+
+    @property
+    def sim_dt(self) -> float:
+        return float(self.env.physics.timestep)
+
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        return self.env.mj_model
+
+    @property
+    def mjx_model(self) -> mjx.Model:
+        return self.env.model
+
+    @property
+    def xml_path(self) -> str:
+        raise NotImplementedError("the scene is built in code (envs_mjx.scene); use mj_model")
+
+    def render(self, trajectory: list[State], height: int = 240, width: int = 320,
+               camera: Optional[str] = None, scene_option: Optional[mujoco.MjvOption] = None,
+               modify_scene_fns: Optional[Sequence[Callable[[mujoco.MjvScene], None]]] = None,
+               ) -> Sequence[np.ndarray]:
+        """Playground's renderer, given the physics part of each state."""
+        physics = [s.replace(data=s.data.data) for s in trajectory]
+        return render_array(self.mj_model, physics, height, width, camera, scene_option=scene_option,
+                            modify_scene_fns=modify_scene_fns)
+
+    def __getattr__(self, name: str) -> Any:  # obs_layout, task, physics, ... of the wrapped env
+        if name in ("env", "__setstate__"):
+            raise AttributeError(name)
+        return getattr(self.env, name)
