@@ -54,11 +54,13 @@ class PlaygroundEnv(MjxEnv):
         self.episode_length = env.episode_length
 
     def reset(self, rng: jax.Array) -> State:
+        """A fresh episode; by default Playground's auto-reset restarts every later one of this env from it."""
         inner = self.env.reset(rng)
         return State(data=inner, obs=inner.obs, reward=inner.reward, done=inner.done,
                      metrics=_metrics(inner), info=_time_limit_info(inner))
 
     def step(self, state: State, action: jax.Array) -> State:
+        """One env step; cost and time limit are reported in the places Brax reads them from."""
         inner = self.env.step(state.data, action)
         # The wrappers add keys of their own to info and metrics (steps, eval reward, ...): kept.
         info = {**state.info, **_time_limit_info(inner)}
