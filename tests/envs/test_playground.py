@@ -3,7 +3,7 @@
 The wrapper's bookkeeping (time limits, termination, auto-reset, metrics) is checked on the toy task,
 which compiles in seconds. Brax PPO trains PointGoal2 for one short iteration and reports its cost,
 and one env of every other robot and task is traced through the wrapper without compiling (tracing
-one costs ~10-20 s on a 2-core CPU, so not all nine).
+one costs 20-80 s on a 2-core CPU, so not all nine).
 """
 
 import functools
