@@ -15,7 +15,6 @@ from importlib import metadata
 from typing import Callable
 
 import jax
-import jax.numpy as jnp
 
 import envs_mjx
 from envs_mjx.playground import PlaygroundEnv

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 
-from opac2_jax import console
+from opac2_jax import console, runner
 from tests.train._util import TOY, records, run_train
 
 
