@@ -100,6 +100,16 @@ def any_process(flag: bool) -> bool:
     return bool(np.any(multihost_utils.process_allgather(np.array([flag]))))
 
 
+def agreed_min(value: int) -> int:
+    """The smallest `value` over all processes, on every process: a count that each process measured
+    for itself (e.g. iterations per call) but that every process must use alike in a collective program."""
+    if process_count() == 1:
+        return int(value)
+    from jax.experimental import multihost_utils
+
+    return int(np.min(multihost_utils.process_allgather(np.array([value], np.int32))))
+
+
 def barrier(name: str) -> None:
     """Wait for every process (e.g. until process 0 has prepared the run directory)."""
     if process_count() > 1:

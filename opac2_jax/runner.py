@@ -231,7 +231,8 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
             window_end = min(end_step, _next_multiple(step, window))
             t, rows = time.time(), []
             while step < window_end:
-                count = sizer.next((window_end - step) // cfg.num_envs)
+                # Each process times its own calls; the program is collective, so all run the same count.
+                count = dist.agreed_min(sizer.next((window_end - step) // cfg.num_envs))
                 tc = time.time()
                 state, per_iter = chunk(state, np.int32(count))
                 per_iter = dist.gather(per_iter)  # an all-gather between processes under jax.distributed
