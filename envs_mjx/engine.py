@@ -44,7 +44,7 @@ def resolve_impl(impl: str) -> str:
     if impl == "auto":
         return "warp" if jax.default_backend() == "gpu" and warp_available() else "jax"
     if impl == "warp" and not warp_available():
-        raise RuntimeError("impl='warp' needs warp-lang: pip install -e '.[warp]'")
+        raise ValueError("impl='warp' needs warp-lang: pip install -e '.[warp]'")
     return impl
 
 

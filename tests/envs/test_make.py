@@ -91,3 +91,10 @@ def test_pruned_pairs_only():
     m = env.mj_model
     assert (m.geom_contype == 0).all() and (m.geom_conaffinity == 0).all()
     assert m.npair > 0 and (m.pair_dim == 3).all()
+
+
+def test_bad_engine_options_are_refused():
+    with pytest.raises(ValueError, match="unknown physics impl 'cuda'"):
+        envs_mjx.make("PointGoal2", impl="cuda")
+    with pytest.raises(ValueError, match="nworld must be >= 1"):
+        envs_mjx.make("PointGoal2", nworld=0)
