@@ -71,7 +71,8 @@ class JaxEngine:
         self.model = mjx.put_model(mj_model, impl="jax")
         self._data0 = mjx.make_data(self.model, impl="jax")
 
-    def initial(self) -> Any:
+    def template(self) -> mjx.Data:
+        """The model's empty `mjx.Data`, which resets fill in."""
         return self._data0
 
     def full(self, state: Any) -> mjx.Data:
@@ -134,8 +135,9 @@ class WarpEngine:
         self._batched = tuple(f for f in self._data0._impl.__dataclass_fields__
                               if f not in self._shared and f != "_jax_token")
 
-    def initial(self) -> WarpState:
-        return self.carried(self._data0)
+    def template(self) -> mjx.Data:
+        """The model's empty `mjx.Data` with the shared pools, which resets fill in."""
+        return self._data0
 
     def full(self, state: WarpState) -> mjx.Data:
         impl = self._data0._impl.replace(**state.impl)

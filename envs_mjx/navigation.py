@@ -133,7 +133,7 @@ class NavigationEnv(Env):
     def reset_to(self, key: jax.Array, layout: Mapping[str, jax.Array]) -> State:
         layout = {k: jnp.asarray(v) for k, v in layout.items()}
         layout = {k: (v.astype(jnp.float32) if jnp.issubdtype(v.dtype, jnp.floating) else v) for k, v in layout.items()}
-        d0 = self.engine.full(self.engine.initial())
+        d0 = self.engine.template()
         qpos = self.robot.place(jnp.asarray(self.mj_model.qpos0, jnp.float32), layout["robot"], layout["robot_yaw"])
         qpos, mocap_pos, mocap_quat = self.task.place(qpos, d0.mocap_pos, d0.mocap_quat, layout)
         data = d0.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
