@@ -39,32 +39,39 @@ def _timed(fn, *args, repeats: int = 3):
     return compile_s, best
 
 
-def bench_updates(algo_name: str, members_list: list[int], n_updates: int, obs_size: int = 60, act_size: int = 2):
-    """µs per update (all members together) for vmapped members, and the member-by-member baseline."""
+def update_program(algo_name: str, members: int, n_updates: int, obs_size: int = 60, act_size: int = 2):
+    """(fn, args): `n_updates` scanned updates of `members` vmapped learners sampling 256-row batches
+    from a filled buffer, the program every update timing here runs."""
     algo = algos.get(algo_name)
     cfg = algo.Config()
+    keys = jax.random.split(jax.random.PRNGKey(0), members)
+    ts = jax.vmap(lambda k: algo.init(k, obs_size, act_size, cfg, algo.HParams()))(keys)
+    buf = buffer_lib.init(10_000, obs_size, act_size)
+    rows_ = buffer_lib.Transition(
+        obs=jax.random.normal(keys[0], (10_000, obs_size)), action=jnp.zeros((10_000, act_size)),
+        incentive=jnp.zeros(10_000), cost=jnp.zeros(10_000), next_obs=jax.random.normal(keys[-1], (10_000, obs_size)),
+        terminated=jnp.zeros(10_000), truncated=jnp.zeros(10_000))
+    buf = buffer_lib.add(buf, rows_)
+    bufs = jax.tree.map(lambda x: jnp.broadcast_to(x, (members,) + x.shape), buf)
+
+    def run(ts, bufs, key):
+        def one(t, b, k):
+            def body(t, kk):
+                k1, k2 = jax.random.split(kk)
+                t, met = algo.update(t, buffer_lib.sample(b, k1, 256), k2)
+                return t, met["loss/q"]
+            return jax.lax.scan(body, t, jax.random.split(k, n_updates))
+        return jax.vmap(one)(ts, bufs, jax.random.split(key, members))
+
+    return run, (ts, bufs, jax.random.PRNGKey(1))
+
+
+def bench_updates(algo_name: str, members_list: list[int], n_updates: int, obs_size: int = 60, act_size: int = 2):
+    """µs per update (all members together) for vmapped members, and the member-by-member baseline."""
     rows = []
     for m in members_list:
-        keys = jax.random.split(jax.random.PRNGKey(0), m)
-        ts = jax.vmap(lambda k: algo.init(k, obs_size, act_size, cfg, algo.HParams()))(keys)
-        buf = buffer_lib.init(10_000, obs_size, act_size)
-        rows_ = buffer_lib.Transition(
-            obs=jax.random.normal(keys[0], (10_000, obs_size)), action=jnp.zeros((10_000, act_size)),
-            incentive=jnp.zeros(10_000), cost=jnp.zeros(10_000), next_obs=jax.random.normal(keys[-1], (10_000, obs_size)),
-            terminated=jnp.zeros(10_000), truncated=jnp.zeros(10_000))
-        buf = buffer_lib.add(buf, rows_)
-        bufs = jax.tree.map(lambda x: jnp.broadcast_to(x, (m,) + x.shape), buf)
-
-        def run(ts, bufs, key):
-            def one(t, b, k):
-                def body(t, kk):
-                    k1, k2 = jax.random.split(kk)
-                    t, met = algo.update(t, buffer_lib.sample(b, k1, 256), k2)
-                    return t, met["loss/q"]
-                return jax.lax.scan(body, t, jax.random.split(k, n_updates))
-            return jax.vmap(one)(ts, bufs, jax.random.split(key, m))
-
-        c, s = _timed(run, ts, bufs, jax.random.PRNGKey(1))
+        run, args = update_program(algo_name, m, n_updates, obs_size, act_size)
+        c, s = _timed(run, *args)
         rows.append({"algo": algo_name, "members": m, "us_per_update": s / n_updates * 1e6,
                      "member_updates_per_s": m * n_updates / s, "compile_s": c})
     base = rows[0]["us_per_update"]  # one member; running m members one by one costs m × this

@@ -1,0 +1,161 @@
+"""Where one update's time goes on the device (a script, not a test): µs per update, the kernels the
+compiled update launches, and, from a device trace, how many ran and how long the device was busy.
+
+    python -m studies.trainer.update_profile --algos opac2 --members 5 --out profile.json
+    XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL python -m studies.trainer.update_profile ...
+
+The timing is `studies.trainer.benchmark`'s scanned-update program. The launch count is read from the
+optimised HLO of that program's loop body: every instruction outside fusion bodies that runs as its
+own kernel (fusions, library calls such as cuBLAS, copies) in one iteration, i.e. one update. With `--trace DIR` the same program runs once
+under `jax.profiler` and the perfetto trace is summarised: kernels per update and their summed
+duration. Busy time well under wall time means the update is bound by launches, not by arithmetic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import gzip
+import json
+import os
+import pathlib
+import re
+import time
+
+import jax
+import numpy as np
+
+from studies.trainer.benchmark import update_program
+
+# Instructions that never launch a kernel of their own.
+_FREE = {"parameter", "constant", "get-tuple-element", "tuple", "bitcast", "while", "conditional", "call",
+         "after-all", "opt-barrier", "partition-id", "replica-id", "copy-start", "copy-done"}
+# The opcode: the first bare lower-case word followed by "(" after the result's type.
+_OP = re.compile(r"(?<![\w%.-])([a-z][a-z0-9-]*)\(")
+# Control flow that runs a computation's instructions as launches (a fusion's `calls=` does not).
+_CONTROL = re.compile(r"(?:body|condition|true_computation|false_computation|to_apply)=%?([\w.-]+)"
+                      r"|branch_computations=\{([^}]*)\}")
+
+
+def _computations(hlo: str) -> tuple[dict[str, list[str]], str]:
+    """Each computation's instruction lines, and the entry computation's name."""
+    comps, entry, name = {}, "", None
+    for line in hlo.splitlines():
+        if line and not line.startswith(" ") and "{" in line:
+            head = line.split("(")[0].split()
+            name = head[-1].lstrip("%") if head else None
+            if line.startswith("ENTRY"):
+                entry = name
+            comps[name] = []
+        elif name is not None and "=" in line:
+            comps[name].append(line)
+    return comps, entry
+
+
+def loop_launches(hlo: str) -> dict[str, int]:
+    """Kernel-launching instructions by opcode in one iteration of the program's loops: the while
+    bodies and what they run (fusion bodies and reduction regions belong to one launch)."""
+    comps, entry = _computations(hlo)
+    counts, seen, todo = collections.Counter(), set(), [(entry, False)]
+    while todo:
+        name, in_loop = todo.pop()
+        if name in seen or name not in comps:
+            continue
+        seen.add(name)
+        for line in comps[name]:
+            m = _OP.search(line, line.index("=") + 1)
+            if m is None:
+                continue
+            op = m.group(1)
+            if op in ("while", "conditional", "call"):
+                for edge in _CONTROL.finditer(line):
+                    names = [edge.group(1)] if edge.group(1) else [
+                        c.strip().lstrip("%") for c in edge.group(2).split(",")]
+                    loop = in_loop or edge.group(0).startswith("body")
+                    todo += [(n, loop) for n in names]
+            elif in_loop and op not in _FREE:
+                counts[op] += 1
+    return dict(counts)
+
+
+def _trace_events(logdir: pathlib.Path) -> list[dict]:
+    files = sorted(logdir.rglob("*.trace.json.gz"))
+    if not files:
+        raise FileNotFoundError(f"no perfetto trace under {logdir}")
+    with gzip.open(files[-1], "rt") as f:
+        data = json.load(f)
+    return data["traceEvents"] if isinstance(data, dict) else data
+
+
+def summarise_trace(events: list[dict], n_updates: int) -> dict:
+    """Kernels per update, device-busy µs per update and the costliest kernels, from the GPU stream lines."""
+    procs = {e["pid"]: e.get("args", {}).get("name", "") for e in events
+             if e.get("ph") == "M" and e.get("name") == "process_name"}
+    threads = {(e["pid"], e["tid"]): e.get("args", {}).get("name", "") for e in events
+               if e.get("ph") == "M" and e.get("name") == "thread_name"}
+    device = {p for p, n in procs.items() if "GPU" in n or "/device:" in n}
+    kernels = [e for e in events if e.get("ph") == "X" and e.get("pid") in device
+               and threads.get((e["pid"], e.get("tid")), "").lower().startswith("stream")]
+    by_name = collections.defaultdict(float)
+    for e in kernels:
+        by_name[e.get("name", "?")] += float(e.get("dur", 0.0))
+    top = sorted(by_name.items(), key=lambda kv: -kv[1])[:12]
+    return {"kernels_per_update": len(kernels) / n_updates,
+            "busy_us_per_update": sum(float(e.get("dur", 0.0)) for e in kernels) / n_updates,
+            "top_kernels_us_per_update": {k: v / n_updates for k, v in top},
+            "device_lines": sorted({threads.get((e["pid"], e.get("tid")), "") for e in kernels})}
+
+
+def profile(algo_name: str, members: int, n_updates: int, trace_dir: pathlib.Path | None) -> dict:
+    """One row: µs per update (best of 3), compile seconds, launch counts, and the trace summary."""
+    run, args = update_program(algo_name, members, n_updates)
+    t = time.perf_counter()
+    compiled = jax.jit(run).lower(*args).compile()
+    compile_s = time.perf_counter() - t
+    jax.block_until_ready(compiled(*args))
+    best = np.inf
+    for _ in range(3):
+        t = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        best = min(best, time.perf_counter() - t)
+    counts = loop_launches(compiled.as_text())
+    row = {"algo": algo_name, "members": members, "us_per_update": best / n_updates * 1e6, "compile_s": compile_s,
+           "launches_per_update": sum(counts.values()), "launches_by_op": counts}
+    if trace_dir is not None:
+        logdir = trace_dir / f"{algo_name}_{members}"
+        with jax.profiler.trace(str(logdir), create_perfetto_trace=True):
+            jax.block_until_ready(compiled(*args))
+        try:
+            row["trace"] = summarise_trace(_trace_events(logdir), n_updates)
+        except (FileNotFoundError, KeyError, ValueError) as err:
+            row["trace"] = {"error": f"{type(err).__name__}: {err}"}
+    return row
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algos", default="opac2")
+    p.add_argument("--members", default="5")
+    p.add_argument("--updates", type=int, default=1000, help="updates per timed scan")
+    p.add_argument("--precision", default="highest", choices=("highest", "high", "default"),
+                   help="jax_default_matmul_precision ('default' is TF32 on recent NVIDIA cards)")
+    p.add_argument("--trace", type=pathlib.Path, default=None, help="also trace one scan into this folder")
+    p.add_argument("--label", default="", help="a name for this configuration, stored in each row")
+    p.add_argument("--out", required=True)
+    a = p.parse_args()
+    jax.config.update("jax_default_matmul_precision", a.precision)
+    rows = []
+    for name in a.algos.split(","):
+        for m in (int(x) for x in a.members.split(",")):
+            rows.append({"label": a.label, "precision": a.precision, **profile(name, m, a.updates, a.trace)})
+            print(json.dumps({k: v for k, v in rows[-1].items() if k != "launches_by_op"}), flush=True)
+    out = {"command": "python -m studies.trainer.update_profile " + " ".join(
+               f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if v not in (None, "")),
+           "xla_flags": os.environ.get("XLA_FLAGS", ""), "device_kind": jax.devices()[0].device_kind,
+           "jax": jax.__version__, "rows": rows}
+    with open(a.out, "w") as f:
+        json.dump(out, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,32 @@
+"""The update profile's launch counter and trace summary, on programs and traces whose answer is known."""
+
+import jax
+import jax.numpy as jnp
+
+from studies.trainer.update_profile import loop_launches, summarise_trace
+
+
+def test_loop_launches_counts_only_the_loop_body():
+    def body(c, _):
+        c = jnp.tanh(c @ c) + 1.0  # one matmul and one elementwise tail per iteration
+        return c, None
+
+    prog = jax.jit(lambda x: jax.lax.scan(body, jnp.sin(x), None, length=7)[0])
+    counts = loop_launches(prog.lower(jnp.ones((8, 8))).compile().as_text())
+    assert 1 <= sum(counts.values()) <= 6, counts  # the body's few kernels, counted once, not 7 times
+    straight = jax.jit(lambda x: jnp.tanh(x @ x))
+    assert loop_launches(straight.lower(jnp.ones((8, 8))).compile().as_text()) == {}
+
+
+def test_summarise_trace_reads_only_the_device_streams():
+    meta = [{"ph": "M", "name": "process_name", "pid": 1, "args": {"name": "/device:GPU:0"}},
+            {"ph": "M", "name": "process_name", "pid": 2, "args": {"name": "/host:CPU"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 7, "args": {"name": "Stream #13(Compute)"}},
+            {"ph": "M", "name": "thread_name", "pid": 1, "tid": 8, "args": {"name": "XLA Ops"}},
+            {"ph": "M", "name": "thread_name", "pid": 2, "tid": 9, "args": {"name": "python"}}]
+    kernels = [{"ph": "X", "pid": 1, "tid": 7, "name": n, "dur": d} for n, d in (("gemm", 4.0), ("fusion", 1.0)) * 10]
+    noise = [{"ph": "X", "pid": 1, "tid": 8, "name": "op", "dur": 50.0}, {"ph": "X", "pid": 2, "tid": 9, "name": "py", "dur": 9.0}]
+    out = summarise_trace(meta + kernels + noise, n_updates=10)
+    assert out["kernels_per_update"] == 2.0
+    assert out["busy_us_per_update"] == 5.0
+    assert out["top_kernels_us_per_update"] == {"gemm": 4.0, "fusion": 1.0}
