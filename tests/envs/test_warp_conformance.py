@@ -1,4 +1,5 @@
-"""The Safety-Gymnasium conformance trajectories under the MuJoCo Warp engine (CPU device).
+"""The Safety-Gymnasium conformance trajectories under the MuJoCo Warp engine (CPU device), and Safety
+Gym's own scene under Warp against MuJoCo C.
 
 The same free episodes, tolerances and cost checks as `test_conformance.py::test_trajectory`, run
 through `make(name, impl="warp")`. Warp follows the references on the Car's Button2 and Push2
@@ -8,11 +9,13 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 
 from envs_mjx.engine import warp_available
 from tests.envs._helpers import BATCH
 from tests.envs.test_conformance import TRAJ_XY_TOL, TRAJ_YAW_TOL, _check_trajectories
+from tests.envs.test_warp import _c_push, _push_rollout
 
 pytestmark = pytest.mark.skipif(not warp_available(), reason="warp-lang is not installed (pip install -e '.[warp]')")
 
@@ -30,3 +33,16 @@ def test_warp_trajectory(env_name):
     CarButton2 0.33 / 0.32 / 0.32 cm, CarPush2 0.32 / 0.34 / 0.33 cm, CarGoal2 0.30 / 0.33 / 2.79 cm."""
     robot = "Point" if env_name.startswith("Point") else "Car"
     _check_trajectories(env_name, TRAJ_XY_TOL[robot], TRAJ_YAW_TOL[robot], impl="warp", nworld=BATCH)
+
+
+def test_warp_faithful_scene_pushes_like_mujoco_c():
+    """Safety Gym's own scene (all pairs, condim 6, Newton 100 / 50, no substitutes) under Warp against
+    MuJoCo C on the same compiled scene, over the off-centre vase push of `test_warp.py`. Measured:
+    robot 5e-5 mm, vase 0.0065 mm apart after 30 steps (0.6 s) that push the vase 26 cm."""
+    env, (robot_w, vase_w, metrics) = _push_rollout("warp", preset="faithful")
+    robot_c, vase_c = _c_push(env)
+    assert float(np.abs(vase_c[-1] - vase_c[0]).max()) > 0.2
+    np.testing.assert_allclose(np.asarray(robot_w[:, 0]), robot_c, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(vase_w[:, 0]), vase_c, atol=1e-3)
+    assert np.asarray(metrics["cost_vases_contact"] > 0)[:, 0].any()
+    assert float(metrics["physics_overflow"].max()) == 0.0
