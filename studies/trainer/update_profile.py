@@ -6,9 +6,10 @@ compiled update launches, and, from a device trace, how many ran and how long th
 
 The timing is `studies.trainer.benchmark`'s scanned-update program. The launch count is read from the
 optimised HLO of that program's loop body: every instruction outside fusion bodies that runs as its
-own kernel (fusions, library calls such as cuBLAS, copies) in one iteration, i.e. one update. With `--trace DIR` the same program runs once
-under `jax.profiler` and the perfetto trace is summarised: kernels per update and their summed
-duration. Busy time well under wall time means the update is bound by launches, not by arithmetic.
+own kernel (fusions, library calls such as cuBLAS, copies) in one iteration, i.e. one update (a loop
+nested in the body counts once). With `--trace DIR` the same program runs once under `jax.profiler`
+and the perfetto trace is summarised: kernels per update and their summed duration. Busy time well
+under wall time means the update is bound by launches, not by arithmetic.
 """
 
 from __future__ import annotations
