@@ -21,6 +21,16 @@ WELD_SOLREF = (0.02, 1.5)
 RESAMPLING_DELAY = 10
 
 
+def sg_weld_softening(model: mujoco.MjModel, bodies: np.ndarray) -> None:
+    """Soften the gremlins' welds as Safety Gym's MuJoCo (< 3.0) did: all six rows by the translational weight.
+
+    MuJoCo 3+ softens a weld's rotational rows by the body's rotational weight (1/I, 150x 1/m for
+    the light gremlin cube), which lets a pushing robot tilt and lift the gremlin and pass under it.
+    Only weld rows read the rotational weight here (pyramidal contacts use the translational one), and
+    both engines read it from the compiled model (docs/fidelity.md, contact scenarios)."""
+    model.body_invweight0[bodies, 1] = model.body_invweight0[bodies, 0]
+
+
 class ButtonTask(Task):
     name = "Button2"
     extents = (-1.8, -1.8, 1.8, 1.8)
@@ -70,6 +80,7 @@ class ButtonTask(Task):
         self.gremlin_mocap = scene.mocap_ids(model, [f"gremlin{i}mocap" for i in range(self.count("gremlins"))])
         self.gremlin_body = np.array([scene.body_id(model, n) for n in self.gremlin_names], np.int32)
         self.gremlin_qpos = scene.free_qpos_adr(model, self.gremlin_names)
+        sg_weld_softening(model, self.gremlin_body)
 
     def _targets(self, centres: jax.Array, time: jax.Array) -> jax.Array:
         """SG's mocap law: layout centre + 0.35 (sin t, cos t), height 0.2, all gremlins in phase."""
