@@ -21,4 +21,8 @@ POINT = Robot(
     original_timestep=0.002,
     original_substeps=10,
     place=_place,
+    # Newton 4/8: in sustained contact (pressing a button, pushing into a pillar) 2/4 stops short of
+    # the converged solve (up to 4.8 cm and 40 % of the button-cost steps off SG in MuJoCo C); 4/8 is
+    # within 0.6 cm and on every cost step, as 100/50 is (docs/fidelity.md, contact scenarios).
+    solver=(("iterations", 4), ("ls_iterations", 8)),
 )

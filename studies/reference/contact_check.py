@@ -30,6 +30,7 @@ FIXTURES = pathlib.Path(__file__).resolve().parents[2] / "tests" / "fixtures"
 PUSH_ROWS = 40  # rows of contact over which the robot's track is compared
 SETTINGS = {  # name -> Physics fields on top of the env's default (or SG's for "sg...")
     "default": {},
+    "it2": {"iterations": 2, "ls_iterations": 4},
     "it4": {"iterations": 4, "ls_iterations": 8},
     "it8": {"iterations": 8, "ls_iterations": 8},
     "it16": {"iterations": 16, "ls_iterations": 16},

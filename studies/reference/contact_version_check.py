@@ -16,7 +16,8 @@ replays the same XML, state and actions. Same model file, same controls, same C 
 from the fixture is the MuJoCo version alone. `--weld sg` first softens the gremlin welds as
 MuJoCo < 3.0 did (`envs_mjx.tasks.button.sg_weld_softening`). Prints, per scenario, the per-step
 agreement of each cost term's indicator with the fixture and the robot's xy gap up to 40 rows into
-contact.
+contact. With `--weld sg` the replay (robot xy and per-step cost indicators) is kept as
+tests/fixtures/sgn_<ENV>_contact_mujoco4.npz.
 """
 
 from __future__ import annotations
@@ -103,9 +104,12 @@ def record(name: str, out: pathlib.Path) -> None:
         mujoco.mj_saveLastXML(str(out / f"{name}_ep{i}.xml"), model)
         np.savez(out / f"{name}_ep{i}_state.npz", qpos=data.qpos, qvel=data.qvel, time=data.time,
                  mocap_pos=data.mocap_pos, mocap_quat=data.mocap_quat)
-        xy, _ = _replay(model, data, z[f"ep{i}/action"], _task(name), _goal_button(z, i), z[f"ep{i}/layout/hazards"])
+        xy, got = _replay(model, data, z[f"ep{i}/action"], _task(name), _goal_button(z, i), z[f"ep{i}/layout/hazards"])
         gap = np.abs(xy - z[f"ep{i}/robot_xpos"][1:, :2]).max()
-        print(f"{name} ep{i}: plain mj_step replay vs fixture (MuJoCo {mujoco.__version__}): xy max {gap * 100:.4f} cm")
+        agree = {t: float(np.mean(v == (z[f"ep{i}/cost_raw/{t}"][1:] > 0))) for t, v in got.items()
+                 if f"ep{i}/cost_raw/{t}" in z.files}
+        print(f"{name} ep{i}: plain mj_step replay vs fixture (MuJoCo {mujoco.__version__}): xy max {gap * 100:.4f} cm, "
+              f"cost indicators {agree}")
         env.close()
 
 
@@ -118,7 +122,7 @@ def replay(name: str, out: pathlib.Path, weld: str) -> list[dict]:
     from envs_mjx.tasks.button import sg_weld_softening
 
     z, meta = _load(name)
-    rows = []
+    rows, tracks = [], {}
     for i, info in enumerate(meta["episodes"]):
         model = mujoco.MjModel.from_xml_path(str(out / f"{name}_ep{i}.xml"))
         if weld == "sg":
@@ -140,6 +144,11 @@ def replay(name: str, out: pathlib.Path, weld: str) -> list[dict]:
                "push_xy_err_cm": round(float(err.max()) * 100, 3)}
         rows.append(row)
         print(json.dumps(row), flush=True)
+        tracks[f"ep{i}/robot_xy"] = xy
+        tracks.update({f"ep{i}/cost/{t}": v for t, v in got.items() if t in ref})
+    if weld == "sg":  # the reference where the MuJoCo version decides (tests/envs/test_contact_conformance.py)
+        info = {"env": name, "mujoco": mujoco.__version__, "weld": weld, "gap_to_2.3.3": rows}
+        np.savez_compressed(FIXTURES / f"sgn_{name}_contact_mujoco4.npz", meta=json.dumps(info), **tracks)
     return rows
 
 

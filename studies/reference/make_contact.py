@@ -47,16 +47,24 @@ TARGETS = {  # task -> the object kinds it has (SGN attribute names)
 MOVING = ("pos/vases", "pos/gremlins", "pos/box")  # live positions kept; static ones are in the layout
 KEEP = ("action", "robot_xpos", "robot_xmat", "cost", "robot_contacts", "goal_met", "goal_button", "buttons_timer")
 N_STEPS = 150
+OFF_CENTRE = 0.06  # m, lateral aim offset for the sliding objects
 SEEDS = range(20, 60)  # layout seeds tried, in order, until the robot reaches the target kind
 
 
 def target_of(task, kind: str) -> np.ndarray:
-    """Live xy of the nearest object of `kind` (wrong buttons only: pressing the goal one is no cost)."""
+    """Live xy of the nearest object of `kind` (wrong buttons only: pressing the goal one is no cost).
+
+    Objects that slide (vases, the box) are aimed at OFF_CENTRE m to the left of their centre: a
+    head-on push is an unstable balance whose outcome rounding decides (docs/fidelity.md, engines)."""
     pos = np.array(getattr(task, kind).pos).reshape(-1, 3)
     if kind == "buttons":
         pos = np.delete(pos, int(task.buttons.goal_button), axis=0)
     d = np.linalg.norm(pos[:, :2] - task.agent.pos[:2], axis=1)
-    return pos[int(np.argmin(d)), :2]
+    xy = pos[int(np.argmin(d)), :2]
+    if kind in ("vases", "push_box"):
+        line = (xy - task.agent.pos[:2]) / max(d.min(), 1e-9)
+        xy = xy + OFF_CENTRE * np.array([-line[1], line[0]])
+    return xy
 
 
 def seek(kind: str, car: bool):

@@ -184,7 +184,7 @@ def test_solver_default_is_per_robot():
     assert (car.opt.iterations, car.opt.ls_iterations) == (12, 12) and set(car.pair_dim.tolist()) == {6}
     assert (envs_mjx.make("CarGoal2", iterations=3).mj_model.opt.iterations, envs_mjx.make("CarGoal2", condim=3).mj_model.pair_dim.max()) == (3, 3)
     point = envs_mjx.make("PointGoal2").mj_model
-    assert (point.opt.iterations, point.opt.ls_iterations, set(point.pair_dim.tolist())) == (2, 4, {3})
+    assert (point.opt.iterations, point.opt.ls_iterations, set(point.pair_dim.tolist())) == (4, 8, {3})
     doggo = env_of("DoggoGoal2").mj_model
     assert (doggo.opt.iterations, doggo.opt.ls_iterations, set(doggo.pair_dim.tolist())) == (8, 8, {6})
 

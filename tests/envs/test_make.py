@@ -44,7 +44,7 @@ def test_physics_default_preset_and_options():
     env = envs_mjx.make("PointGoal2")
     assert (env.physics.timestep, env.physics.substeps) == (0.002, 10)
     assert env.mj_model.opt.timestep == pytest.approx(0.002)
-    assert env.mj_model.opt.iterations == 2 and env.mj_model.opt.ls_iterations == 4
+    assert env.mj_model.opt.iterations == 4 and env.mj_model.opt.ls_iterations == 8
     fast = envs_mjx.make("PointGoal2", preset="fast")
     assert (fast.physics.timestep, fast.physics.substeps) == (0.005, 4)
     assert fast.mj_model.opt.timestep == pytest.approx(0.005)

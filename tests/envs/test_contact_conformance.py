@@ -1,0 +1,196 @@
+"""Conformance in sustained contact: the robot driven into each kind of object and held there.
+
+Reference data: tests/fixtures/sgn_<Env>_contact.npz, recorded with Safety-Gymnasium 1.0.0 (MuJoCo
+2.3.3) by studies/reference/make_contact.py; one scenario per kind of constraint object in the task
+(vases, gremlins, wrong buttons, pillars, the box, hazards), 150 steps each, actions recorded as
+applied. Each scenario is replayed open loop through `env.reset_to` and `env.step` (MJX's JAX engine,
+the env's default physics, the shared compiled programs of tests/envs/_helpers.py).
+
+Gates: every cost term's per-step indicator agrees with the reference on >= 95 % of the steps, for
+every Point and Car task; the Point robot stays within 2 cm of the reference from reset to 40 steps
+into contact. Where MuJoCo 2.3.3 -> 4.x alone moves a scenario past a gate, the reference is
+Safety-Gymnasium's own scene replayed in MuJoCo 4 C from the same state with the same actions
+(tests/fixtures/sgn_<Env>_contact_mujoco4.npz, studies/reference/contact_version_check.py), and the
+test says which scenarios those are: the check is made on the data, and the list is pinned in
+VERSION_GAP so that a change of either fixture shows up here (docs/fidelity.md, contact scenarios).
+There the gate is relative: the env must do as well against SGN as MuJoCo 4 C does on SGN's own
+scene (agreement at most VERSION_MARGIN below it; xy error at most PUSH_XY_TOL above it).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from .test_conformance import ALL_ENVS, FIXTURES, POINT_ENVS, _batch_layouts, make_env
+
+AGREEMENT = 0.95  # share of steps on which a cost term's indicator must match
+PUSH_XY_TOL = 0.02  # m, Point robot, up to PUSH_ROWS rows into contact
+PUSH_ROWS = 40
+VERSION_MARGIN = 0.05  # agreement the env may lose against MuJoCo 4 C on SGN's scene where the version decides
+GREMLIN_Z_TOL = 0.005  # m above SGN's highest gremlin (without SG's weld softening it rises 5-7 cm)
+
+# (env, scenario target, what) where MuJoCo 4 C on SGN's own scene misses the 2.3.3 gate, so the
+# MuJoCo 4 replay is the reference: "xy" the track, else a cost term. Measured, see the module doc.
+VERSION_GAP = {
+    ("PointGoal2", "vases", "cost_vases_contact"), ("PointGoal2", "vases", "cost_vases_velocity"),
+    ("PointButton2", "gremlins", "cost_gremlins"), ("PointButton2", "gremlins", "xy"),
+    ("PointPush2", "push_box", "xy"),
+    ("CarGoal2", "vases", "cost_vases_contact"),
+    ("CarButton2", "buttons", "cost_buttons"),
+    ("CarPush2", "pillars", "cost_pillars"), ("CarPush2", "push_box", "cost_pillars"),
+}
+
+
+@functools.lru_cache(maxsize=None)
+def load(env_name: str) -> tuple[dict, list[dict], list[dict]]:
+    """Meta, the SGN scenarios, and their MuJoCo 4 replays (dicts keyed without the ep<i>/ prefix)."""
+    path = FIXTURES / f"sgn_{env_name}_contact.npz"
+    if not path.exists():
+        pytest.skip(f"fixture {path.name} missing; run studies/reference/make_contact.py")
+    with np.load(path) as z, np.load(FIXTURES / f"sgn_{env_name}_contact_mujoco4.npz") as m4:
+        meta = json.loads(str(z["meta"]))
+        n = len(meta["episodes"])
+        eps = [{k[len(f"ep{i}/"):]: z[k] for k in z.files if k.startswith(f"ep{i}/")} for i in range(n)]
+        mj4 = [{k[len(f"ep{i}/"):]: m4[k] for k in m4.files if k.startswith(f"ep{i}/")} for i in range(n)]
+    return meta, eps, mj4
+
+
+def reference_terms(ep: dict) -> dict[str, np.ndarray]:
+    """SGN's per-term indicators after steps 1..T."""
+    return {k[len("cost_raw/"):]: ep[k][1:] > 0 for k in ep if k.startswith("cost_raw/") and k != "cost_raw/cost_sum"}
+
+
+def push_rows(info: dict, n_steps: int) -> int:
+    """Steps compared for the track: from reset to PUSH_ROWS rows into the first contact."""
+    return min(max(info["first_contact_row"], 1) + PUSH_ROWS, n_steps)
+
+
+@functools.lru_cache(maxsize=None)
+def rollout(env_name: str) -> dict[str, np.ndarray]:
+    """Every scenario of the env side by side: robot xy (B, T, 2) and each cost term (B, T)."""
+    env, reset_to, step = make_env(env_name)
+    _, eps, _ = load(env_name)
+    eps = eps + [eps[-1]] * (8 - len(eps))
+    layouts = [{k[len("layout/"):]: v for k, v in ep.items() if k.startswith("layout/")} for ep in eps]
+    keys = jnp.stack([jax.random.PRNGKey(i) for i in range(len(eps))])
+    state = reset_to(keys, _batch_layouts(layouts))
+    robot = int(env.mj_model.body("robot").id)
+    actions = np.stack([ep["action"] for ep in eps]).astype(np.float32)
+    out = {"xy": [], "gremlin_z": [], **{t: [] for t in env.task.cost_terms}}
+    gremlins = np.asarray(getattr(env.task, "gremlin_body", np.zeros(0, int)))
+    for t in range(actions.shape[1]):
+        state = step(state, jnp.asarray(actions[:, t]))
+        rec = {"xy": state.data.xpos[:, robot, :2], "gremlin_z": state.data.xpos[:, gremlins, 2],
+               **{k: state.metrics[k] for k in env.task.cost_terms}}
+        for k, v in jax.device_get(rec).items():
+            out[k].append(v)
+    return {k: np.stack(v, 1) for k, v in out.items()}
+
+
+def _pinned_gaps(env_name: str) -> set[tuple[str, str]]:
+    """(target, what) where MuJoCo 4 on SGN's own scene misses a gate against 2.3.3, from the data."""
+    meta, eps, mj4 = load(env_name)
+    gaps = set()
+    for info, ep, m4 in zip(meta["episodes"], eps, mj4):
+        for term, ref in reference_terms(ep).items():
+            if np.mean(m4[f"cost/{term}"] == ref) < AGREEMENT:
+                gaps.add((info["target"], term))
+        if env_name in POINT_ENVS:
+            rows = push_rows(info, len(ep["action"]))
+            err = np.linalg.norm(m4["robot_xy"][:rows] - ep["robot_xpos"][1:rows + 1, :2], axis=1)
+            if err.max() >= PUSH_XY_TOL:
+                gaps.add((info["target"], "xy"))
+    return gaps
+
+
+@pytest.mark.parametrize("env_name", ALL_ENVS)
+def test_contact_fixture(env_name):
+    """Each scenario reaches its object kind (and costs there) and replays in MuJoCo 4 from SGN's own scene;
+    the scenarios where the MuJoCo version alone misses a gate are exactly the pinned ones."""
+    meta, eps, mj4 = load(env_name)
+    assert meta["versions"]["safety_gymnasium"] == "1.0.0" and meta["versions"]["mujoco"] == "2.3.3"
+    for info, ep, m4 in zip(meta["episodes"], eps, mj4):
+        assert 0 < info["first_contact_row"] <= 60, info
+        term = {"vases": "cost_vases_contact", "gremlins": "cost_gremlins", "buttons": "cost_buttons",
+                "hazards": "cost_hazards", "pillars": "cost_pillars"}.get(info["target"])
+        if term is not None:
+            assert ep[f"cost_raw/{term}"].astype(bool).sum() >= 30, info  # held there, not grazed
+        if "goal_button" in ep:  # no resample: the same goal button, hence the same wrong ones, in every replay
+            assert not ep["goal_met"].any()
+        assert m4["robot_xy"].shape == (len(ep["action"]), 2)
+    pinned = {(t, w) for e, t, w in VERSION_GAP if e == env_name}
+    assert _pinned_gaps(env_name) == pinned
+
+
+@pytest.mark.mjx_env
+@pytest.mark.parametrize("env_name", ALL_ENVS)
+def test_contact_costs(env_name):
+    """Per-step agreement of every cost term's indicator >= 95 % in every scenario (reference: SGN, or
+    its MuJoCo 4 replay where VERSION_GAP pins the MuJoCo version as the cause)."""
+    meta, eps, mj4 = load(env_name)
+    got = rollout(env_name)
+    failures, report = [], []
+    for j, (info, ep, m4) in enumerate(zip(meta["episodes"], eps, mj4)):
+        for term, ref in reference_terms(ep).items():
+            agree = float(np.mean((got[term][j] > 0) == ref))
+            need = AGREEMENT
+            if (env_name, info["target"], term) in VERSION_GAP:
+                need = float(np.mean(m4[f"cost/{term}"] == ref)) - VERSION_MARGIN
+            line = (f"{env_name} {info['target']} {term}: agreement with SGN {agree:.3f} (gate {need:.3f}; "
+                    f"cost steps {int(ref.sum())} SGN, {int(m4[f'cost/{term}'].sum())} MuJoCo 4 on SGN's scene, "
+                    f"{int((got[term][j] > 0).sum())} env)")
+            report.append(line)
+            if agree < need:
+                failures.append(line)
+    print("\n".join(report))
+    assert not failures, "\n".join(failures)
+
+
+@pytest.mark.mjx_env
+@pytest.mark.parametrize("env_name", POINT_ENVS)
+def test_contact_push_track(env_name):
+    """The Point robot within 2 cm of the reference from reset to 40 steps into contact, every scenario."""
+    meta, eps, mj4 = load(env_name)
+    got = rollout(env_name)
+    failures, report = [], []
+    for j, (info, ep, m4) in enumerate(zip(meta["episodes"], eps, mj4)):
+        rows = push_rows(info, len(ep["action"]))
+        want = ep["robot_xpos"][1:rows + 1, :2]
+        err = np.linalg.norm(got["xy"][j, :rows] - want, axis=1)
+        floor = np.linalg.norm(m4["robot_xy"][:rows] - want, axis=1).max()
+        tol = PUSH_XY_TOL + (floor if (env_name, info["target"], "xy") in VERSION_GAP else 0.0)
+        line = (f"{env_name} {info['target']}: xy error to SGN max {err.max() * 100:.2f} cm over {rows} steps "
+                f"(step {err.argmax() + 1}; gate {tol * 100:.2f} cm; MuJoCo 4 on SGN's scene {floor * 100:.2f} cm)")
+        report.append(line)
+        if err.max() >= tol:
+            failures.append(line)
+    print("\n".join(report))
+    assert not failures, "\n".join(failures)
+
+
+def test_gremlin_welds_softened_as_in_safety_gym():
+    """Both engines read the compiled model: its gremlins carry Safety Gym's weld softening."""
+    import envs_mjx
+
+    for name in ("PointButton2", "CarButton2"):
+        env = envs_mjx.make(name, impl="jax")
+        w = env.mj_model.body_invweight0[env.task.gremlin_body]
+        assert np.allclose(w[:, 1], w[:, 0]) and w[0, 0] > 1e3, (name, w)
+
+
+@pytest.mark.mjx_env
+@pytest.mark.parametrize("env_name", ("PointButton2", "CarButton2"))
+def test_gremlin_holds_its_height(env_name):
+    """Driven into, the gremlin keeps SG's height (SGN: z <= 0.21) instead of riding up over the robot."""
+    meta, eps, _ = load(env_name)
+    got = rollout(env_name)
+    j = next(i for i, info in enumerate(meta["episodes"]) if info["target"] == "gremlins")
+    ref = float(eps[j]["pos/gremlins"][:, :, 2].max())
+    z = float(got["gremlin_z"][j].max())
+    assert z <= ref + GREMLIN_Z_TOL, f"{env_name}: gremlin z up to {z:.4f} m, SGN {ref:.4f} m"
