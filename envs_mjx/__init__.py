@@ -39,7 +39,7 @@ def make(name: str, preset: str = "default", nworld: int = 1, **options: Any) ->
     """Builds a named env.
 
     `preset`: "default" (the robot's original split, Point 0.002 s x 10, with pruned contacts,
-    condim 3, Newton 2/4; Car: Newton 12/12, Doggo: 8/8, both condim 6 with an exact broadphase
+    condim 3, Newton 4/8; Car: Newton 12/12, Doggo: 8/8, both condim 6 with an exact broadphase
     cull, see `Robot.solver`), "fast" (timestep >= 0.005 s, Point 0.005 x 4) or "faithful" (SG's
     settings; MuJoCo C only for scenes MJX cannot collide). `options` are `Physics` fields
     (timestep, substeps, solver, impl="jax"|"warp"|"auto", ...) applied on top, or

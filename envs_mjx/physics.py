@@ -3,9 +3,9 @@
 Default ("faithful first"): each robot's ORIGINAL integration split (Point 0.002 s x 10, Car
 0.004 x 10, Doggo 0.01 x 10: `timestep=None, substeps=None` is resolved per robot by `resolve`),
 with the MJX engineering that docs/fidelity.md shows leaves the measured quantities unchanged (explicit
-contact pairs, capsule pillars, condim 3 on the kept pairs, Newton 2/4 iterations). Solver settings
-left at None resolve per robot (`Robot.solver`): condim 6 with Newton 12/12 for the Car and 8/8 for the
-Doggo (docs/fidelity.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX),
+contact pairs, capsule pillars, condim 3 on the kept pairs). Solver settings left at None resolve
+per robot (`Robot.solver`): Newton 4/8 for the Point (the contact scenarios of docs/fidelity.md),
+condim 6 with Newton 12/12 for the Car and 8/8 for the Doggo (docs/fidelity.md (Car and Doggo): at 2/4 the Car is launched off the floor and resting vases move in MJX),
 and an MJX broadphase cull (`max_geom_pairs` 16 / 24) that keeps every pair able to touch.
 
 `preset="fast"` (`make(name, preset="fast")`, or `Physics.preset("fast")`) keeps all of that but

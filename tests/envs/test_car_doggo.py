@@ -179,7 +179,7 @@ def _rollout(name, steps=STABILITY_STEPS):
 
 def test_solver_default_is_per_robot():
     """Car and Doggo defaults resolve to their own solver settings (robots/*.py `solver`); the Point
-    keeps the global default (Newton 2/4, condim 3); explicit options win."""
+    has Newton 4/8 with the global condim 3; explicit options win."""
     car = env_of("CarGoal2").mj_model
     assert (car.opt.iterations, car.opt.ls_iterations) == (12, 12) and set(car.pair_dim.tolist()) == {6}
     assert (envs_mjx.make("CarGoal2", iterations=3).mj_model.opt.iterations, envs_mjx.make("CarGoal2", condim=3).mj_model.pair_dim.max()) == (3, 3)
