@@ -22,7 +22,8 @@ POINT = Robot(
     original_substeps=10,
     place=_place,
     # Newton 4/8: in sustained contact (pressing a button, pushing into a pillar) 2/4 stops short of
-    # the converged solve (up to 4.8 cm and 40 % of the button-cost steps off SG in MuJoCo C); 4/8 is
-    # within 0.6 cm and on every cost step, as 100/50 is (docs/fidelity.md, contact scenarios).
+    # the converged solve (4.8 cm off SG and 24 of its 85 button-cost steps in MuJoCo C); 4/8 is
+    # within 0.6 cm and on every cost step, as 100/50 is, at 1.02x the CPU latency of 2/4
+    # (docs/fidelity.md, contact scenarios).
     solver=(("iterations", 4), ("ls_iterations", 8)),
 )

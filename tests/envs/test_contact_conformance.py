@@ -117,15 +117,14 @@ def rollout(env_name: str) -> dict[str, np.ndarray]:
     state = reset_to(keys, _batch_layouts(layouts))
     robot = int(env.mj_model.body("robot").id)
     actions = np.stack([ep["action"] for ep in eps]).astype(np.float32)
-    out = {"xy": [], "gremlin_z": [], **{t: [] for t in env.task.cost_terms}}
     gremlins = np.asarray(getattr(env.task, "gremlin_body", np.zeros(0, int)))
-    for t in range(actions.shape[1]):
+    recs = []
+    for t in range(actions.shape[1]):  # dispatched without waiting; fetched once at the end
         state = step(state, jnp.asarray(actions[:, t]))
-        rec = {"xy": state.data.xpos[:, robot, :2], "gremlin_z": state.data.xpos[:, gremlins, 2],
-               **{k: state.metrics[k] for k in env.task.cost_terms}}
-        for k, v in jax.device_get(rec).items():
-            out[k].append(v)
-    return {k: np.stack(v, 1) for k, v in out.items()}
+        recs.append({"xy": state.data.xpos[:, robot, :2], "gremlin_z": state.data.xpos[:, gremlins, 2],
+                     **{k: state.metrics[k] for k in env.task.cost_terms}})
+    recs = jax.device_get(recs)
+    return {k: np.stack([r[k] for r in recs], 1) for k in recs[0]}
 
 
 def _pinned_gaps(env_name: str) -> set[tuple[str, str]]:
