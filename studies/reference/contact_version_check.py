@@ -72,8 +72,8 @@ def _terms(model, data, task: str, goal_button: int, hazards: np.ndarray) -> dic
 def _replay(model, data, actions, task, goal_button, hazards):
     """SGN's step loop: gremlin mocaps moved before every mj_step; robot xy and cost terms per step."""
     agent = model.body("agent").id
-    mocaps = [model.body_mocapid[model.body(f"gremlin{i}mocap").id] for i in range(model.nbody)
-              if f"gremlin{i}mocap" in [model.body(b).name for b in range(model.nbody)]]
+    names = [model.body(b).name for b in range(model.nbody)]
+    mocaps = [model.body_mocapid[b] for b, n in enumerate(names) if n.startswith("gremlin") and n.endswith("mocap")]
     xy, terms = [], []
     for a in actions:
         data.ctrl[:] = np.clip(a, model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])

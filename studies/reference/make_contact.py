@@ -7,8 +7,8 @@ Run with the Python 3.10 venv that studies/reference/README.md installs, from th
 
 For every Point and Car task and every kind of constraint object in it (vases, gremlins, wrong
 buttons, pillars, the box, hazards), one episode: a proportional controller steers the robot at
-the nearest object of that kind (the live position, so a gremlin is chased) and keeps driving into
-it. The applied actions are recorded, so each episode replays open loop. It writes
+the nearest object of that kind (the live position, so a gremlin is chased; vases and the box
+OFF_CENTRE to the side of their centre) and keeps driving into it. The applied actions are recorded, so each episode replays open loop. It writes
 tests/fixtures/sgn_<Env>_contact.npz; per episode i (row 0 = after reset, row t = after step t):
 
     ep<i>/layout/<key>       the layout as built (same format as make_reference.py)
