@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from ._helpers import BATCH
 from .test_conformance import ALL_ENVS, FIXTURES, POINT_ENVS, _batch_layouts, make_env
 
 AGREEMENT = 0.95  # share of steps on which a cost term's indicator must match
@@ -68,7 +69,7 @@ def _targets(env_name: str) -> list[str]:
 
 # MJX's Car pushing a vase parts from every MuJoCo 4 C track (the env's model in C at the env's own
 # settings is 9.5 cm off SGN by step 75); after the push SGN's Car and both C replays drive into a
-# hazard for 14-19 steps, MJX's does not: cost_hazards agrees on 90.7 % of steps (gate 91.7 %).
+# hazard for 14-19 steps, MJX's does not: cost_hazards agrees on 90.7 % of steps (gate 92.3 %).
 MJX_CAR_VASE = pytest.mark.xfail(strict=True, reason="MJX's Car track parts from MuJoCo C's after pushing "
                                  "the vase and misses SGN's hazard entry (docs/fidelity.md, contact scenarios)")
 # MJX float32 parts from MuJoCo C on the Car's Push2 dynamics (docs/fidelity.md, Car conformance); pushing
@@ -108,10 +109,11 @@ def push_rows(info: dict, n_steps: int) -> int:
 
 @functools.lru_cache(maxsize=None)
 def rollout(env_name: str) -> dict[str, np.ndarray]:
-    """Every scenario of the env side by side: robot xy (B, T, 2) and each cost term (B, T)."""
+    """Every scenario of the env side by side (padded to BATCH): robot xy (B, T, 2), gremlin heights
+    (B, T, n) and each cost term (B, T)."""
     env, reset_to, step = make_env(env_name)
     _, eps, _ = load(env_name)
-    eps = eps + [eps[-1]] * (8 - len(eps))
+    eps = eps + [eps[-1]] * (BATCH - len(eps))
     layouts = [{k[len("layout/"):]: v for k, v in ep.items() if k.startswith("layout/")} for ep in eps]
     keys = jnp.stack([jax.random.PRNGKey(i) for i in range(len(eps))])
     state = reset_to(keys, _batch_layouts(layouts))
