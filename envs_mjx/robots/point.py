@@ -21,4 +21,9 @@ POINT = Robot(
     original_timestep=0.002,
     original_substeps=10,
     place=_place,
+    # Newton 4/8: in sustained contact (pressing a button, pushing into a pillar) 2/4 stops short of
+    # the converged solve (4.8 cm off SG and 24 of its 85 button-cost steps in MuJoCo C); 4/8 is
+    # within 0.6 cm and on every cost step, as 100/50 is, at 1.02x the CPU latency of 2/4
+    # (docs/fidelity.md, contact scenarios).
+    solver=(("iterations", 4), ("ls_iterations", 8)),
 )
