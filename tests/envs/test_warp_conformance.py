@@ -29,7 +29,7 @@ ON_REQUEST = pytest.mark.skipif(not os.environ.get("CONFORMANCE_WARP_ALL"),
     pytest.param(n, marks=ON_REQUEST) for n in ("PointGoal2", "PointButton2", "PointPush2", "CarGoal2")))
 def test_warp_trajectory(env_name):
     """Point: 2 cm / 0.05 rad against Safety-Gymnasium; Car: 5 cm / 0.1 rad against MuJoCo 4's replay
-    of Safety-Gymnasium's scene. Measured (max over 100 steps, per free episode): Point 0.19-0.32 cm,
+    of Safety-Gymnasium's scene. Measured (max over 100 steps, per free episode): Point 0.18-0.32 cm,
     CarButton2 0.33 / 0.32 / 0.32 cm, CarPush2 0.32 / 0.34 / 0.33 cm, CarGoal2 0.30 / 0.33 / 2.79 cm."""
     robot = "Point" if env_name.startswith("Point") else "Car"
     _check_trajectories(env_name, TRAJ_XY_TOL[robot], TRAJ_YAW_TOL[robot], impl="warp", nworld=BATCH)
