@@ -5,7 +5,9 @@ writing never leaves a checkpoint that looks valid. The state is stored as its f
 (MJX data holds zero-size arrays, which orbax cannot write; they are rebuilt from the template),
 with a signature of every leaf's shape and dtype so that a checkpoint of another run is refused.
 Sharded states are written shard by shard (under jax.distributed each process writes its own
-members' shards) and restored into the template's sharding.
+members' shards) and restored into the template's sharding; a state the template leaves uncommitted
+(a single-device run) is restored uncommitted too, so the resumed run loads the fresh run's compiled
+programs from the compilation cache instead of compiling them again.
 Buffers are a separate item so they can be left out (`--no-buffer-checkpoint`), at the price of
 an inexact resume.
 """
@@ -46,14 +48,27 @@ def _to_items(tree: Any) -> dict[str, Any]:
 
 def _from_items(template: Any, items: dict[str, Any]) -> Any:
     leaves, treedef = jax.tree.flatten(template)
-    out = [items.get(f"{i:05d}", x) if np.size(x) > 0 else x for i, x in enumerate(leaves)]
+    out = [_placed(items.get(f"{i:05d}", x)) if np.size(x) > 0 else x for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, out)
 
 
+def _placed(x: Any) -> Any:
+    """A leaf read into host memory goes to the default device uncommitted, as a fresh init's outputs are."""
+    return jax.device_put(x) if isinstance(x, np.ndarray) else x
+
+
+def _committed(x: Any) -> bool:
+    return isinstance(x, jax.Array) and x.committed
+
+
 def _abstract(items: dict[str, Any]) -> dict[str, Any]:
-    """Restore targets with the template's placement: each process reads only its own shards."""
-    return {k: jax.ShapeDtypeStruct(np.shape(v), v.dtype, sharding=getattr(v, "sharding", None))
-            for k, v in items.items()}
+    """Restore targets with the template's placement: a committed leaf into its sharding (each process
+    reads only its own shards), an uncommitted one into host memory (placed by `_placed`).
+
+    A committed copy of an uncommitted leaf would change the programs' input shardings, hence
+    their compilation-cache keys."""
+    return {k: jax.ShapeDtypeStruct(np.shape(v), v.dtype, sharding=v.sharding) if _committed(v)
+            else np.empty(np.shape(v), v.dtype) for k, v in items.items()}
 
 
 class Checkpointer:

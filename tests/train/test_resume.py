@@ -31,17 +31,47 @@ def _final_params(run_dir: pathlib.Path):
 def test_resume_is_exact(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
     args = ["--algo", "sac", *TOY, "--num-seeds", "2"]
-    assert run_train(*args, "--total-steps", "2000", "--out", str(full)) == 0
-    assert run_train(*args, "--total-steps", "1000", "--out", str(part)) == 0
-    assert run_train("--resume", str(part), "--total-steps", "2000", "--no-progress") == 0
+    # Stopped at a checkpoint 100 updates in (updates start at step 400), resumed for 500 more steps.
+    assert run_train(*args, "--total-steps", "1000", "--out", str(full)) == 0
+    assert run_train(*args, "--total-steps", "500", "--out", str(part)) == 0
+    assert run_train("--resume", str(part), "--total-steps", "1000", "--no-progress") == 0
     for k in range(2):
         for kind in ("metrics", "eval"):
             a, b = comparable(records(full, k, kind)), comparable(records(part, k, kind))
             assert a == b, (k, kind)
     sa, sb = _final_params(full), _final_params(part)
-    assert int(sa.step) == int(sb.step) == 2000
+    assert int(sa.step) == int(sb.step) == 1000
     for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_a_restored_state_runs_the_fresh_states_programs(tmp_path):
+    """Restored leaves keep the template's placement (uncommitted on one device), so a resumed run
+    lowers the same programs as a fresh one and loads them from the compilation cache."""
+    from opac2_jax.algos import ALGORITHMS
+    from opac2_jax.checkpoint import Checkpointer
+    from opac2_jax.loop import LoopSpec, Trainer
+    from opac2_jax.setup import init_inputs
+    from opac2_jax.toy_env import ToyPointGoal
+
+    sac = ALGORITHMS["sac"]
+    spec = LoopSpec(num_envs=2, utd=1, batch_size=16, buffer_size=64, val_buffer_size=8, val_every=4,
+                    initial_steps=0, update_after=0, chunk_iterations=2)
+    trainer = Trainer(ToyPointGoal(), sac, sac.Config(hidden=(8,)), spec)
+    keys, hparams = init_inputs([{"seed": 0}, {"seed": 1}], [sac.HParams()] * 2)
+    fresh = trainer.init(keys, hparams)
+    state, _ = trainer.chunk(fresh)
+    ckpt = Checkpointer(tmp_path, keep=1, with_buffers=True)
+    ckpt.save(state, {"step": int(state.step)})
+    restored, _ = ckpt.restore(trainer.init(keys, hparams))
+    ckpt.close()
+    assert int(restored.step) == 4
+    for x, y in zip(jax.tree.leaves(restored), jax.tree.leaves(state)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    placement = lambda tree: [(x.committed, x.sharding) for x in jax.tree.leaves(tree)]  # noqa: E731
+    assert placement(restored) == placement(trainer.init(keys, hparams))
+    lowered = lambda s: trainer.iterations.lower(s, np.int32(0)).as_text()  # noqa: E731
+    assert lowered(restored) == lowered(trainer.init(keys, hparams))
 
 
 def _start(out: pathlib.Path, steps: int) -> subprocess.Popen:
