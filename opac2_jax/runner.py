@@ -329,14 +329,17 @@ def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.nda
 
     XLA compiles outside the GIL, so two threads overlap the two compiles (on the GPU runs of
     results/README.md the evaluation alone took over a minute to compile, inside the first eval).
+    The two are traced and lowered first, one after the other: tracing holds the GIL anyway, and
+    two traces interleaved by threads lower to programs that differ from run to run in how shared
+    sub-functions are laid out, so the compilation cache would miss them.
     Returns (chunk, evaluate); evaluate is None when evaluation is off."""
     from concurrent.futures import ThreadPoolExecutor
 
     from opac2_jax.sharding import iterations_program
 
+    lowered = [iterations_program(trainer, state, mesh).lower(state, np.int32(0))]
+    if with_eval:
+        lowered.append(evaluator.evaluate.lower(state.members.train, state.members.val_buffer, eval_keys))
     with ThreadPoolExecutor(max_workers=2) as pool:
-        program = iterations_program(trainer, state, mesh)
-        chunk = pool.submit(lambda: program.lower(state, np.int32(0)).compile())
-        evaluate = pool.submit(lambda: evaluator.evaluate.lower(
-            state.members.train, state.members.val_buffer, eval_keys).compile()) if with_eval else None
-        return chunk.result(), (evaluate.result() if evaluate is not None else None)
+        compiled = [pool.submit(program.compile) for program in lowered]
+        return compiled[0].result(), (compiled[1].result() if with_eval else None)
