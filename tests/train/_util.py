@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import pathlib
 
+import jax
 import pytest
 
 import train
@@ -16,27 +17,29 @@ TOY = ["--env", "ToyPointGoal", "--num-envs", "5", "--chunk-steps", "250", "--in
        "--update-after", "400", "--eval-every", "500", "--eval-episodes", "2", "--batch-size", "64",
        "--buffer-size", "5000", "--val-buffer-size", "500", "--checkpoint-every", "500", "--no-progress"]
 
-# The PointGoal2 smoke configuration (test_smoke.py); its run also feeds the rollout-GIF test.
-SMOKE = ["--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "500",
-         "--initial-steps", "500", "--update-after", "500", "--eval-every", "1000", "--eval-episodes", "1",
-         "--batch-size", "64", "--buffer-size", "4000", "--val-buffer-size", "200", "--no-progress"]
+# OPAC² on PointGoal2, 2 members, chunks of 100 steps, updates from step 100: the smoke run (test_smoke.py,
+# whose run also feeds the rollout-GIF test) and the 1-device reference of the sharded run (test_sharding.py).
+# One configuration, so its chunk program is compiled once for both (through the compilation cache).
+MJX = ["--algo", "opac2", "--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "100",
+       "--initial-steps", "100", "--update-after", "100", "--batch-size", "32", "--buffer-size", "1000",
+       "--val-buffer-size", "100", "--no-progress"]
 
 # The toy-run tests share compiled programs (the same TOY sizes, one or two members), in this process
 # and in their train.py child processes through the compilation cache: they run in one xdist worker,
 # in collection order, so each program is compiled once.
 TOY_GROUP = pytest.mark.xdist_group("toy-trainer")
 
-# SAC on PointGoal2 with its members on two devices (test_sharding.py): 2 chunks of 100 steps; no evaluation,
-# whose MJX compile would double the test's cost (the toy-env sharded runs cover the sharded evaluation).
-SHARDED_MJX = ["--algo", "sac", "--env", "PointGoal2", "--num-seeds", "2", "--num-envs", "2", "--chunk-steps", "100",
-               "--initial-steps", "100", "--update-after", "100", "--eval-every", "0",
-               "--batch-size", "32", "--buffer-size", "1000", "--val-buffer-size", "100", "--checkpoint-every", "100",
-               "--no-progress"]
-
 NONDETERMINISTIC = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 
 
 def run_train(*args: str) -> int:
+    """train.py's main in this process, lowering its programs as a fresh train.py process does.
+
+    A process that traced the same functions before (an earlier run, an env test) lowers them with
+    extra copies of shared sub-functions: the same program under another compilation-cache key,
+    compiled again. Clearing JAX's in-process caches first lets every run, here or in a child
+    process, load what another run of the same configuration compiled."""
+    jax.clear_caches()
     return train.main(list(args))
 
 

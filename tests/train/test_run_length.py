@@ -8,15 +8,16 @@ import json
 import numpy as np
 
 from opac2_jax import console, runner
-from tests.train._util import TOY, records, run_train
+from tests.train._util import TOY, TOY_GROUP, records, run_train
 
 
+@TOY_GROUP  # the toy tests' SAC programs (two seeds)
 def test_stops_at_total_steps_with_a_final_evaluation(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(console.Progress, "PLAIN_EVERY_S", 0.0)  # a plain line after every call
     out = tmp_path / "run"
     args = [a for a in TOY if a != "--no-progress"]
     # 5 envs: 432 steps round up to 435, the second chunk is shortened, no evaluation is scheduled.
-    assert run_train("--algo", "sac", *args, "--total-steps", "432", "--eval-every", "100000", "--out", str(out)) == 0
+    assert run_train("--algo", "sac", *args, "--num-seeds", "2", "--total-steps", "432", "--eval-every", "100000", "--out", str(out)) == 0
     printed = capsys.readouterr().out
     assert "--total-steps 432 is not a multiple of --num-envs 5: the run stops at 435 steps" in printed
     assert [r["step"] for r in records(out)] == [250, 435]

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from tests.train._util import TOY, assert_records_close, comparable, records
+from tests.train._util import MJX, TOY, assert_records_close, comparable, records, run_train
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CACHE = os.environ.get("OPAC2_JAX_CACHE", str(ROOT / ".jax_cache"))
@@ -89,12 +89,19 @@ def test_pointgoal2_two_fake_devices(tmp_path):
     res = subprocess.run([sys.executable, str(ROOT / "tests" / "train" / "_sharded_mjx_run.py"), str(tmp_path)],
                          cwd=ROOT, env=_env(2), capture_output=True, text=True, timeout=1700)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    # The 1-device reference runs here, after the 2-device compile: the smoke run's configuration, so its
+    # programs come from the compilation cache once test_smoke.py has run.
+    assert run_train(*MJX, "--eval-every", "0", "--checkpoint-every", "0", "--total-steps", "200",
+                     "--out", str(tmp_path / "one")) == 0
     for k in range(2):
         two, one = records(tmp_path / "two", k), records(tmp_path / "one", k)
         # The first chunk (two updates) agrees to float32 rounding; a hundred updates later, PointGoal2's
-        # critic has amplified the last-bit differences of per-device batching to about 1%.
+        # critics have amplified the last-bit differences of per-device batching to a few percent.
         assert_records_close(two[:1], one[:1], rtol=1e-5, atol=1e-6)
-        assert_records_close(two, one, rtol=5e-2, atol=1e-3)
+        assert_records_close(two, one, rtol=5e-2, atol=1e-3, skip=("adv_mean",))
+        for got, want in zip(two, one):  # mean(Q - V) nearly cancels: its error is that of Q and V
+            scale = abs(want["q_mean"]) + abs(want["v_mean"])
+            assert abs(got["adv_mean"] - want["adv_mean"]) <= 5e-2 * scale + 1e-3, (k, got["step"])
         assert comparable(records(tmp_path / "part", k)) == comparable(two)
     assert [r["step"] for r in records(tmp_path / "two", 0)] == [100, 200]
     assert json.loads((tmp_path / "two" / "config.json").read_text())["devices"] == 2

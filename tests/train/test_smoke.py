@@ -1,9 +1,10 @@
-"""train.py end to end: OPAC² on PointGoal2 for 1,000 steps (500 of them updating) writes a full run directory;
+"""train.py end to end: OPAC² on PointGoal2 for 200 steps (100 of them updating) writes a full run directory;
 SAC and TD3 go through the same path on the toy env.
 
 One MJX chunk compile costs ~3 min of a 2-core CI machine, and the env/trainer interface is the
 same for every algorithm (the algorithms are tested on their own in tests/algos), so only OPAC²
-pays it, once: the rollout-GIF test renders from the same run's final checkpoint."""
+pays it, once: the rollout-GIF test renders from the same run's final checkpoint, and the sharded
+PointGoal2 run (test_sharding.py) compares itself with the same configuration on one device."""
 
 from __future__ import annotations
 
@@ -17,14 +18,15 @@ import numpy as np
 import pytest
 
 from opac2_jax import render
-from tests.train._util import SMOKE, TOY, TOY_GROUP, records, run_train
+from tests.train._util import MJX, TOY, TOY_GROUP, records, run_train
 
 
 @pytest.fixture(scope="module")
 def pointgoal2_run(tmp_path_factory) -> pathlib.Path:
-    """The 1,000-step OPAC² smoke run, with a checkpoint at its end for the render test."""
+    """The 200-step OPAC² smoke run, with an evaluation and a checkpoint at its end (for the render test)."""
     out = tmp_path_factory.mktemp("smoke") / "opac2"
-    rc = run_train("--algo", "opac2", *SMOKE, "--total-steps", "1000", "--checkpoint-every", "1000", "--out", str(out))
+    rc = run_train(*MJX, "--total-steps", "200", "--eval-every", "200", "--eval-episodes", "1",
+                   "--checkpoint-every", "200", "--out", str(out))
     assert rc == 0
     return out
 
@@ -35,12 +37,13 @@ def test_pointgoal2_smoke(pointgoal2_run):
     assert cfg["algo"] == algo and cfg["env"] == "PointGoal2" and len(cfg["members"]) == 2
     assert cfg["members"][0]["hparams"]["beta"] == pytest.approx(0.075)
     timing = json.loads((out / "timing.json").read_text())
-    assert timing["steps"] == 1000 and timing["compile_s"] > 0
+    assert timing["steps"] == 200 and timing["compile_s"] > 0
     for k in range(2):
         for name in ("metrics.jsonl", "metrics.csv", "eval.jsonl", "eval.csv"):
             assert (out / "members" / str(k) / name).stat().st_size > 0
         train_recs = records(out, k)
-        assert [r["step"] for r in train_recs] == [500, 1000]
+        assert [r["step"] for r in train_recs] == [100, 200]
+        assert train_recs[-1]["updates"] == 100
         assert np.isfinite(train_recs[-1]["loss/q"])
         ev = records(out, k, "eval")[-1]
         assert ev["eval/length"] == 1000 and ev["eval_det/length"] == 1000
