@@ -371,6 +371,12 @@ def _named_program(name: str, batch: int, chunk: int):
     return (env, *random_action_program(env, batch, chunk))
 
 
+@functools.lru_cache(maxsize=4)
+def _env_program(env, batch: int, chunk: int):
+    """`random_action_program` of a given env object, built once per process like `_named_program`."""
+    return random_action_program(env, batch, chunk)
+
+
 def run_chunk(run, state, key: jax.Array, stats: dict, chunk: int, clock):
     """One `chunk` of a `random_action_program` run folded into `stats`; `clock()` gives its seconds."""
     key, sub = jax.random.split(key)
@@ -380,18 +386,19 @@ def run_chunk(run, state, key: jax.Array, stats: dict, chunk: int, clock):
 
 
 def stability(name: str, batch: int, steps: int, chunk: int, seed: int, budget_s: float,
-              on_chunk=None, state_path: str | None = None) -> dict:
+              on_chunk=None, state_path: str | None = None, env=None) -> dict:
     """Random actions on `batch` envs for `steps` agent steps: non-finite states, robot heights, speeds.
 
     `on_chunk(summary)` gets the running summary after every chunk, so a run cut short by its
     time limit still leaves what it measured (the Car and Doggo take ~0.1 s per step on a GPU).
     With `state_path` the run also saves its state after every chunk and, if the file exists,
-    goes on from it, so 10,000 steps of the Car can run as several shorter processes."""
+    goes on from it, so 10,000 steps of the Car can run as several shorter processes. `env`:
+    `make(name)` unless given (a test passes one with short episodes)."""
     if state_path and os.path.exists(state_path):
         prev = saved_summary(state_path, name, batch)
         if prev["steps_done"] >= steps:  # done in an earlier call: nothing to compile
             return {**prev, "steps_asked": steps}
-    env, reset, run = _named_program(name, batch, chunk)
+    env, reset, run = _named_program(name, batch, chunk) if env is None else (env, *_env_program(env, batch, chunk))
 
     t0 = time.time()
     stats, key, resumed_from, compile_s = fresh_stats(), jax.random.key(seed + 1), 0, None

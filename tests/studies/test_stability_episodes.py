@@ -10,19 +10,13 @@ import jax
 import numpy as np
 import pytest
 
-import envs_mjx
 from studies.envs import stability_episodes as se
 from studies.envs.fidelity_robots import random_action_program
 
 from tests.envs import _helpers as H
+from tests.studies._short_env import short_env
 
 pytestmark = pytest.mark.studies
-
-
-def _short(steps: int):
-    env = envs_mjx.make("PointGoal2")
-    env.episode_length = steps
-    return env
 
 
 @pytest.mark.mjx_env("PointGoal2")
@@ -32,7 +26,7 @@ def test_an_ended_episode_restarts_exactly_as_a_fresh_reset():
     float32 rounding (the two are different compiled programs, so XLA may round a few matrix
     entries differently: ~6e-8 seen), far below anything an old episode could leave behind.
     (The same compiled program as the next test's blocks: 2 envs, 5-step episodes, 5-step chunks.)"""
-    env = _short(5)
+    env = short_env(5)
     reset, run = random_action_program(env, 2, 5)
     state, keys = reset(jax.random.PRNGKey(3))
     (after, _), _ = run((state, keys), jax.random.key(7))  # the 5th step ends both episodes
@@ -55,13 +49,13 @@ def test_an_ended_episode_restarts_exactly_as_a_fresh_reset():
 @pytest.mark.mjx_env("PointGoal2")
 def test_blocks_run_whole_episodes_with_their_seeds_and_stop_at_the_budget():
     rows = []
-    se.run_blocks("PointGoal2", [2, 2], [1000, 1001], 5, time.time() + 1e6, rows.append, env=_short(5))
+    se.run_blocks("PointGoal2", [2, 2], [1000, 1001], 5, time.time() + 1e6, rows.append, env=short_env(5))
     assert [(r["seed"], r["episodes"], r["steps_done"], r["batch"]) for r in rows] == [(1000, 2, 5, 2), (1001, 2, 5, 2)]
     assert [r["action_seed"] for r in rows] == [se.ACTION_OFFSET + 1000, se.ACTION_OFFSET + 1001]
     assert all(r["nonfinite_env_steps"] == 0 and r["robot_z_min"] > 0 for r in rows)
     assert rows[0]["robot_z_min"] != rows[1]["robot_z_min"] or rows[0]["max_abs_qvel"] != rows[1]["max_abs_qvel"]
     late = []
-    se.run_blocks("PointGoal2", [2], [1002], 5, time.time() + 1.0, late.append, env=_short(5))
+    se.run_blocks("PointGoal2", [2], [1002], 5, time.time() + 1.0, late.append, env=short_env(5))
     assert late == []  # predicted past the deadline: not started
 
 
