@@ -26,9 +26,12 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 jax.config.update("jax_default_matmul_precision", "highest")
 
 # Work units that start first, the longest first, so that no long one is left for the end of the
-# run (pytest-xdist hands out the rest in collection order as workers come free).
-FIRST = ("toy-trainer", "tests/train/test_smoke.py", "tests/envs/test_warp.py", "env-PointGoal2", "env-CarGoal2", "env-DoggoGoal2",
-         "env-CarButton2", "env-CarPush2", "env-PointButton2", "env-PointPush2", "tests/train/test_sharding.py")
+# run (pytest-xdist hands out the rest in collection order as workers come free). The sharded run
+# starts with the smoke run beside it: the sharded run's 1-device reference, its last part, then
+# loads the smoke run's programs from the compilation cache.
+FIRST = ("tests/train/test_sharding.py", "tests/train/test_smoke.py", "toy-trainer", "env-PointGoal2",
+         "tests/envs/test_warp.py", "env-CarGoal2", "env-DoggoGoal2", "tests/envs/test_playground.py",
+         "env-CarButton2", "env-CarPush2", "env-PointButton2", "env-PointPush2")
 
 
 def pytest_configure(config: pytest.Config) -> None:
