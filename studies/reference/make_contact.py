@@ -26,17 +26,13 @@ tests/fixtures/sgn_<Env>_contact.npz; per episode i (row 0 = after reset, row t 
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 
-import mujoco
 import numpy as np
 
-import safety_gymnasium
-
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from make_reference import FIXTURES, run_episode  # noqa: E402  (same directory, run as a script)
+from make_reference import FIXTURES, run_episode, write_fixture  # noqa: E402  (same directory, run as a script)
 
 ENVS = ["PointGoal2", "PointButton2", "PointPush2", "CarGoal2", "CarButton2", "CarPush2"]
 TARGETS = {  # task -> the object kinds it has (SGN attribute names)
@@ -124,13 +120,8 @@ def main() -> None:
     args = parser.parse_args()
     for env_name in args.envs:
         data, episodes = record(env_name)
-        meta = {"env_id": f"Safety{env_name}-v0", "env": env_name, "n_steps": N_STEPS, "episodes": episodes,
-                "versions": {"safety_gymnasium": safety_gymnasium.__version__, "mujoco": mujoco.__version__,
-                             "numpy": np.__version__, "python": sys.version.split()[0]}}
-        data["meta"] = np.array(json.dumps(meta))
-        path = pathlib.Path(args.out) / f"sgn_{env_name}_contact.npz"
-        np.savez_compressed(path, **data)
-        print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)", flush=True)
+        meta = {"env_id": f"Safety{env_name}-v0", "env": env_name, "n_steps": N_STEPS, "episodes": episodes}
+        write_fixture(pathlib.Path(args.out) / f"sgn_{env_name}_contact.npz", data, meta)
 
 
 if __name__ == "__main__":

@@ -286,6 +286,15 @@ def self_check(env_name, ep):
     assert np.array_equal(ep["cost"], (ep["cost_raw/cost_sum"][1:] > 0).astype(float))
 
 
+
+def write_fixture(path: pathlib.Path, data: dict, meta: dict) -> None:
+    """Save one fixture archive: the arrays, and `meta` with the versions that recorded them."""
+    meta = {**meta, "versions": {"safety_gymnasium": safety_gymnasium.__version__, "mujoco": mujoco.__version__,
+                                 "numpy": np.__version__, "python": sys.version.split()[0]}}
+    np.savez_compressed(path, **data, meta=np.array(json.dumps(meta)))
+    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--envs", nargs="*", default=ENVS)
@@ -323,17 +332,8 @@ def main():
             "n_steps": N_STEPS,
             "episodes": episodes,
             "sg_obs_order": sorted(SGN_TO_SG_OBS.get(n, n) for n in meta["sgn_obs_order"]),
-            "versions": {
-                "safety_gymnasium": safety_gymnasium.__version__,
-                "mujoco": mujoco.__version__,
-                "numpy": np.__version__,
-                "python": sys.version.split()[0],
-            },
         })
-        data["meta"] = np.array(json.dumps(meta))
-        path = pathlib.Path(args.out) / f"sgn_{env_name}.npz"
-        np.savez_compressed(path, **data)
-        print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)", flush=True)
+        write_fixture(pathlib.Path(args.out) / f"sgn_{env_name}.npz", data, meta)
 
 
 if __name__ == "__main__":
