@@ -253,6 +253,16 @@ def test_varying_hparams_enter_the_group_label(tmp_path: Path) -> None:
     assert [m.group for m in analysis.load_run(run)] == ["sac num_q=1", "sac num_q=1"]
 
 
+def test_runs_with_resets_are_their_own_group(tmp_path: Path) -> None:
+    plain = make_run(tmp_path / "plain", "sac", "PointGoal2", seeds=(0, 1))
+    reset = make_run(tmp_path / "reset", "sac", "PointGoal2", seeds=(0, 1))
+    config = json.loads((reset / "config.json").read_text())
+    config["train_config"] = {"reset_every": 200000}
+    (reset / "config.json").write_text(json.dumps(config))
+    groups = {m.group for m in analysis.load_runs([plain, reset])}
+    assert groups == {"sac", "sac reset_every=200000"}
+
+
 # ------------------------------------------------------------------------------------------- CLI
 
 
