@@ -3,8 +3,9 @@
 # process with its 5 seeds vmapped. The runs are detached (setsid), so they outlive the shell that
 # started them; `wait` packs their metrics (never checkpoints) into $OUT/<env>_runs.tgz, whether
 # they have finished or not.
-#   usage: [ALGOS="sac td3"] [SERIAL=1] bash studies/launch/run_gpu.sh start ENV TOTAL_STEPS NUM_ENVS [train.py flags]
-#          [ALGOS=...] bash studies/launch/run_gpu.sh wait ENV SECONDS
+#   usage: [ALGOS="sac td3"] [SERIAL=1] [TAG=reset200k] bash studies/launch/run_gpu.sh start ENV TOTAL_STEPS NUM_ENVS [train.py flags]
+#          [ALGOS=...] [TAG=...] bash studies/launch/run_gpu.sh wait ENV SECONDS
+# TAG names a variant's folders (<algo>_<TAG>), so that e.g. runs with resets sit beside those without.
 # Processes on one GPU time-slice it: three side by side took as long in total as one after another
 # (results/README.md), so SERIAL=1 runs the algorithms in turn and finishes the first one soonest.
 set -uo pipefail
@@ -19,7 +20,7 @@ if [ "$MODE" = start ]; then
   CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -n 1)
   SCRIPT=""
   for ALGO in $ALGOS; do
-    D=$ROOT/$ALGO
+    D=$ROOT/$ALGO${TAG:+_$TAG}
     rm -rf "$D"; mkdir -p "$D.meta"
     CMD="python3 train.py --algo $ALGO --env $ENV --num-seeds 5 --total-steps $STEPS --num-envs $NENVS --checkpoint-every 0 --no-progress --out $D $*"
     echo "$CMD" > "$D.meta/command.txt"; echo "$COMMIT" > "$D.meta/commit.txt"; echo "$CARD" > "$D.meta/card.txt"
@@ -36,13 +37,14 @@ elif [ "$MODE" = wait ]; then
   END=$(( $(date +%s) + $1 ))
   while [ "$(date +%s)" -lt "$END" ]; do
     done_n=0
-    for ALGO in $ALGOS; do grep -q "^exit " "$ROOT/$ALGO.meta/train.log" 2>/dev/null && done_n=$((done_n + 1)); done
+    for ALGO in $ALGOS; do grep -q "^exit " "$ROOT/$ALGO${TAG:+_$TAG}.meta/train.log" 2>/dev/null && done_n=$((done_n + 1)); done
     [ "$done_n" -ge "$N_ALGOS" ] && break
     sleep 15
   done
   for ALGO in $ALGOS; do
-    echo "== $ALGO"; tail -n 4 "$ROOT/$ALGO.meta/train.log" 2>/dev/null
-    [ -d "$ROOT/$ALGO" ] && cp "$ROOT/$ALGO.meta/"* "$ROOT/$ALGO/"
+    D=$ROOT/$ALGO${TAG:+_$TAG}
+    echo "== $D"; tail -n 4 "$D.meta/train.log" 2>/dev/null
+    [ -d "$D" ] && cp "$D.meta/"* "$D/"
   done
   nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader
   tar czf "$OUT/${ENV}_runs.tgz" --exclude=checkpoints -C runs/gpu "$ENV"
