@@ -11,7 +11,7 @@ with a cost; 10 zero-action steps from 8 recorded layouts (steps with a cost); r
 random-action steps x 8 envs. The conformance tolerance is 5 cm / 0.1 rad (test_trajectory).
 """
 
-import sys
+import argparse
 import time
 
 import jax
@@ -85,9 +85,16 @@ def c_rows(env_name="CarGoal2", settings=None):
               f"@50 {' '.join(f'{x[49] * 100:.2f}' for x in xs)}; yaw max {' '.join(f'{y.max():.3f}' for y in ys)}", flush=True)
 
 
-if __name__ == "__main__":
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m studies.envs.car_solver_sweep", description=__doc__.split("\n")[0])
+    parser.add_argument("settings", nargs="+", help="in order: an env name (CarGoal2 until one is given), 'C' (the C rows), "
+                        "'C<it>/<ls>/<condim>' (one pruned C row) or '<it>/<ls>/<condim>' (one MJX row)")
+    args = parser.parse_args()
+    for a in args.settings:
+        if not (a == "C" or a.startswith(("Car", "Point")) or _triple(a.removeprefix("C"))):
+            parser.error(f"not an env, 'C' or a setting iterations/ls_iterations/condim: {a!r}")
     name = "CarGoal2"
-    for a in sys.argv[1:]:
+    for a in args.settings:
         if a == "C":
             c_rows(name)
             continue
@@ -98,3 +105,13 @@ if __name__ == "__main__":
             name = a
             continue
         run(name, *map(int, a.split("/")))
+
+
+def _triple(text: str) -> bool:
+    """Whether `text` is iterations/ls_iterations/condim, three positive integers."""
+    parts = text.split("/")
+    return len(parts) == 3 and all(p.isdigit() and int(p) > 0 for p in parts)
+
+
+if __name__ == "__main__":
+    main()

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import pathlib
-import sys
+import argparse
 
 import mujoco
 import numpy as np
@@ -97,6 +97,14 @@ def replay(name: str, out: pathlib.Path) -> None:
     print(json.dumps(info))
 
 
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("mode", choices=("record", "replay"))
+    parser.add_argument("env")
+    parser.add_argument("dir", type=pathlib.Path)
+    args = parser.parse_args()
+    {"record": record, "replay": replay}[args.mode](args.env, args.dir)
+
+
 if __name__ == "__main__":
-    mode, env_name, directory = sys.argv[1], sys.argv[2], pathlib.Path(sys.argv[3])
-    {"record": record, "replay": replay}[mode](env_name, directory)
+    main()
