@@ -20,9 +20,9 @@ the reference the Car trajectory conformance test compares against.
 
 from __future__ import annotations
 
+import argparse
 import json
 import pathlib
-import argparse
 
 import mujoco
 import numpy as np
