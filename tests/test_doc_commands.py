@@ -104,6 +104,14 @@ def all_doc_commands() -> list[tuple[str, list[str]]]:
     return list(seen.values())
 
 
+def parse_in_child(commands: list[tuple[str, list[str]]]) -> list[tuple[str, str]]:
+    """(status, detail) per command, from one child process running `_RUNNER` over them all."""
+    out = subprocess.run([sys.executable, "-c", _RUNNER, json.dumps(commands)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=600, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert out.returncode == 0, out.stderr[-2000:]
+    return [tuple(r) for r in json.loads(out.stdout.strip().splitlines()[-1])]
+
+
 def test_command_extraction_fills_placeholders_and_skips_elisions() -> None:
     text = ("run `python train.py --algo {opac2,sac,td3} --out $SCRATCH/x` and\n"
             "    python -m studies.trainer.scaling runs/a \\\n        --members 8 --out s.json   # note\n"
@@ -122,10 +130,7 @@ def test_every_doc_command_parses() -> None:
     assert len(commands) >= 40, "the docs' command extraction found too few commands"
     targets = {t for t, _ in commands}
     assert {"train.py", "opac2_jax.analysis", "sweeps.run", "studies.envs.benchmark"} <= targets
-    out = subprocess.run([sys.executable, "-c", _RUNNER, json.dumps(commands)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=600, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert out.returncode == 0, out.stderr[-2000:]
-    results = json.loads(out.stdout.strip().splitlines()[-1])
+    results = parse_in_child(commands)
     failures = [f"python {'-m ' * (not t.endswith('.py'))}{t} {shlex.join(a)} -> {status} {detail}"
                 for (t, a), (status, detail) in zip(commands, results)
                 if status != "ok" and not (status == "import" and detail in _OPTIONAL
@@ -136,8 +141,5 @@ def test_every_doc_command_parses() -> None:
 
 @pytest.mark.parametrize("argv", [["--algo", "nope"], ["--no-such-flag", "1"]])
 def test_the_runner_reports_a_bad_command(argv: list[str]) -> None:
-    out = subprocess.run([sys.executable, "-c", _RUNNER, json.dumps([["train.py", argv]])], cwd=ROOT,
-                         capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)})
-    status, _ = json.loads(out.stdout.strip().splitlines()[-1])[0]
+    [(status, _)] = parse_in_child([("train.py", argv)])
     assert status != "ok"

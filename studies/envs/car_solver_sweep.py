@@ -85,32 +85,31 @@ def c_rows(env_name="CarGoal2", settings=None):
               f"@50 {' '.join(f'{x[49] * 100:.2f}' for x in xs)}; yaw max {' '.join(f'{y.max():.3f}' for y in ys)}", flush=True)
 
 
+def setting(text: str) -> tuple[str, object]:
+    """One command-line item as (kind, value): ("env", name), ("c", None | triple) or ("mjx", triple)."""
+    if text.startswith(("Car", "Point")):
+        return "env", text
+    if text == "C":
+        return "c", None
+    parts = text.removeprefix("C").split("/")
+    if len(parts) != 3 or not all(p.isdigit() and int(p) > 0 for p in parts):
+        raise argparse.ArgumentTypeError(f"not an env, 'C' or a setting iterations/ls_iterations/condim: {text!r}")
+    return ("c" if text.startswith("C") else "mjx"), tuple(map(int, parts))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m studies.envs.car_solver_sweep", description=__doc__.split("\n")[0])
-    parser.add_argument("settings", nargs="+", help="in order: an env name (CarGoal2 until one is given), 'C' (the C rows), "
+    parser.add_argument("settings", nargs="+", type=setting,
+                        help="in order: an env name (CarGoal2 until one is given), 'C' (the C rows), "
                         "'C<it>/<ls>/<condim>' (one pruned C row) or '<it>/<ls>/<condim>' (one MJX row)")
-    args = parser.parse_args()
-    for a in args.settings:
-        if not (a == "C" or a.startswith(("Car", "Point")) or _triple(a.removeprefix("C"))):
-            parser.error(f"not an env, 'C' or a setting iterations/ls_iterations/condim: {a!r}")
     name = "CarGoal2"
-    for a in args.settings:
-        if a == "C":
-            c_rows(name)
-            continue
-        if a.startswith("C") and a[1:2].isdigit():  # e.g. C16/16/6: one pruned C row
-            c_rows(name, [tuple(map(int, a[1:].split("/")))])
-            continue
-        if a.startswith(("Car", "Point")):
-            name = a
-            continue
-        run(name, *map(int, a.split("/")))
-
-
-def _triple(text: str) -> bool:
-    """Whether `text` is iterations/ls_iterations/condim, three positive integers."""
-    parts = text.split("/")
-    return len(parts) == 3 and all(p.isdigit() and int(p) > 0 for p in parts)
+    for kind, value in parser.parse_args().settings:
+        if kind == "env":
+            name = value
+        elif kind == "c":
+            c_rows(name, None if value is None else [value])
+        else:
+            run(name, *value)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ MODE=$1; ENV=$2; shift 2
 ROOT=runs/gpu/$ENV
 ALGOS=${ALGOS:-opac2 sac td3}
 N_ALGOS=$(echo $ALGOS | wc -w)
+run_dir() { echo "$ROOT/$1${TAG:+_$TAG}"; }  # one algorithm's run folder
 if [ "$MODE" = start ]; then
   STEPS=$1; NENVS=$2; shift 2
   export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 JAX_DEFAULT_MATMUL_PRECISION=highest PYTHONUNBUFFERED=1
@@ -20,7 +21,7 @@ if [ "$MODE" = start ]; then
   CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -n 1)
   SCRIPT=""
   for ALGO in $ALGOS; do
-    D=$ROOT/$ALGO${TAG:+_$TAG}
+    D=$(run_dir "$ALGO")
     rm -rf "$D"; mkdir -p "$D.meta"
     CMD="python3 train.py --algo $ALGO --env $ENV --num-seeds 5 --total-steps $STEPS --num-envs $NENVS --checkpoint-every 0 --no-progress --out $D $*"
     echo "$CMD" > "$D.meta/command.txt"; echo "$COMMIT" > "$D.meta/commit.txt"; echo "$CARD" > "$D.meta/card.txt"
@@ -37,12 +38,12 @@ elif [ "$MODE" = wait ]; then
   END=$(( $(date +%s) + $1 ))
   while [ "$(date +%s)" -lt "$END" ]; do
     done_n=0
-    for ALGO in $ALGOS; do grep -q "^exit " "$ROOT/$ALGO${TAG:+_$TAG}.meta/train.log" 2>/dev/null && done_n=$((done_n + 1)); done
+    for ALGO in $ALGOS; do grep -q "^exit " "$(run_dir "$ALGO").meta/train.log" 2>/dev/null && done_n=$((done_n + 1)); done
     [ "$done_n" -ge "$N_ALGOS" ] && break
     sleep 15
   done
   for ALGO in $ALGOS; do
-    D=$ROOT/$ALGO${TAG:+_$TAG}
+    D=$(run_dir "$ALGO")
     echo "== $D"; tail -n 4 "$D.meta/train.log" 2>/dev/null
     [ -d "$D" ] && cp "$D.meta/"* "$D/"
   done
