@@ -9,12 +9,14 @@ members' shards) and restored into the template's sharding; a state the template
 (a single-device run) is restored uncommitted too, so the resumed run loads the fresh run's compiled
 programs from the compilation cache instead of compiling them again.
 Buffers are a separate item so they can be left out (`--no-buffer-checkpoint`), at the price of
-an inexact resume.
+an inexact resume. A single-process save also lists every file's size (`sizes.json`), so a step cut
+short later (a full disk, a partial copy) is refused before orbax reads it.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import pathlib
 from typing import Any
 
@@ -26,8 +28,34 @@ from opac2_jax import rundir
 from opac2_jax.loop import LoopState
 
 
+SIZES = "sizes.json"
+
+
 class CheckpointError(RuntimeError):
     """A checkpoint that is missing, unreadable or does not match the run."""
+
+
+def _file_sizes(step_dir: pathlib.Path) -> dict[str, int]:
+    """The items' files (orbax may rewrite the step's own top-level metadata later)."""
+    return {str(f.relative_to(step_dir)): f.stat().st_size
+            for f in sorted(step_dir.glob("*/**/*")) if f.is_file()}
+
+
+def _check_sizes(step_dir: pathlib.Path) -> None:
+    """Refuse a step whose files differ from those its save listed (orbax, reading a short file,
+    fails in one read while its other reads still call back into a closed event loop)."""
+    listed = step_dir / SIZES
+    if not listed.is_file():
+        return  # written by another process layout or an older version: orbax checks what it can
+    try:
+        expected = json.loads(listed.read_text())
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"{listed} is unreadable ({exc})") from exc
+    found = _file_sizes(step_dir)
+    for name, size in sorted(expected.items()):
+        if found.get(name) != size:
+            have = "is missing" if name not in found else f"holds {found[name]:,} of {size:,} bytes"
+            raise CheckpointError(f"checkpoint {step_dir.name} in {step_dir.parent} is incomplete: {name} {have}")
 
 
 def _split(state: LoopState) -> tuple[LoopState, dict]:
@@ -92,6 +120,9 @@ class Checkpointer:
             items["buffers"] = ocp.args.StandardSave(_to_items(buffers))
         self.manager.save(int(state.step), args=ocp.args.Composite(**items), force=True)
         self.manager.wait_until_finished()
+        if jax.process_count() == 1:  # other processes' files may not be visible from this one
+            step_dir = self.directory / str(int(state.step))
+            (step_dir / SIZES).write_text(json.dumps(_file_sizes(step_dir), indent=0))
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
@@ -101,6 +132,7 @@ class Checkpointer:
         step = self.manager.latest_step() if step is None else step
         if step is None:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
+        _check_sizes(self.directory / str(step))
         core_t, buffers_t = _split(template)
         try:
             meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]

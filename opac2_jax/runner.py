@@ -168,6 +168,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
         try:
             state, meta = checkpointer.restore(state) if checkpointer else (None, None)
         except CheckpointError as exc:
+            checkpointer.close()  # an open manager's background loop would outlive the refused resume
             raise ConfigError(str(exc))
         resumed_from = int(state.step)
         if not meta.get("buffers", True):

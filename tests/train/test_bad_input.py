@@ -11,7 +11,8 @@ import pytest
 
 from tests.train._util import TOY, TOY_GROUP, run_train, snapshot
 
-pytestmark = TOY_GROUP
+# A refused resume must leave nothing running behind it (orbax reads that call back into a closed loop).
+pytestmark = [TOY_GROUP, pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")]
 
 CASES = {
     "unknown_algo": ["--algo", "ppo"],
@@ -86,9 +87,9 @@ def test_resume_conflicting_config(finished_run, tmp_path, capsys):
 def test_resume_corrupt_checkpoint(finished_run, tmp_path, capsys):
     run = _copy(finished_run, tmp_path)
     latest = max((p for p in (run / "checkpoints").iterdir() if p.name.isdigit()), key=lambda p: int(p.name))
-    for f in latest.rglob("*"):
-        if f.is_file() and f.stat().st_size > 0:
-            f.write_bytes(b"\x00garbage" * 4)
+    for f in latest.rglob("*"):  # garbage of the same size: orbax's own reads must refuse it
+        if f.is_file() and f.name != "sizes.json" and f.stat().st_size > 0:
+            f.write_bytes((b"\x00garbage" * (f.stat().st_size // 8 + 1))[:f.stat().st_size])
     msg = _check_refusal(capsys, ["--resume", str(run), "--no-progress"], tmp_path)
     assert "checkpoint" in msg
 
@@ -100,7 +101,7 @@ def test_resume_truncated_checkpoint(finished_run, tmp_path, capsys):
     with open(files[0], "r+b") as fh:
         fh.truncate(files[0].stat().st_size // 2)
     msg = _check_refusal(capsys, ["--resume", str(run), "--no-progress"], tmp_path)
-    assert "checkpoint" in msg
+    assert "is incomplete" in msg and files[0].name in msg
 
 
 def test_resume_without_checkpoints(finished_run, tmp_path, capsys):
