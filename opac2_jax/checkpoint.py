@@ -122,7 +122,7 @@ class Checkpointer:
         self.manager.wait_until_finished()
         if jax.process_count() == 1:  # other processes' files may not be visible from this one
             step_dir = self.directory / str(int(state.step))
-            (step_dir / SIZES).write_text(json.dumps(_file_sizes(step_dir), indent=0))
+            rundir.write_json(step_dir / SIZES, _file_sizes(step_dir))
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
