@@ -91,7 +91,7 @@ def test_resume_corrupt_checkpoint(finished_run, tmp_path, capsys):
         if f.is_file() and f.name != "sizes.json" and f.stat().st_size > 0:
             f.write_bytes((b"\x00garbage" * (f.stat().st_size // 8 + 1))[:f.stat().st_size])
     msg = _check_refusal(capsys, ["--resume", str(run), "--no-progress"], tmp_path)
-    assert "checkpoint" in msg
+    assert "checkpoint" in msg and "is incomplete" not in msg
 
 
 def test_resume_truncated_checkpoint(finished_run, tmp_path, capsys):
