@@ -121,8 +121,11 @@ class Checkpointer:
         self.manager.save(int(state.step), args=ocp.args.Composite(**items), force=True)
         self.manager.wait_until_finished()
         if jax.process_count() == 1:  # other processes' files may not be visible from this one
-            step_dir = self.directory / str(int(state.step))
+            step_dir = self._step_dir(int(state.step))
             rundir.write_json(step_dir / SIZES, _file_sizes(step_dir))
+
+    def _step_dir(self, step: int) -> pathlib.Path:
+        return self.directory / str(step)  # orbax's default step name
 
     def latest_step(self) -> int | None:
         return self.manager.latest_step()
@@ -132,7 +135,7 @@ class Checkpointer:
         step = self.manager.latest_step() if step is None else step
         if step is None:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
-        _check_sizes(self.directory / str(step))
+        _check_sizes(self._step_dir(step))
         core_t, buffers_t = _split(template)
         try:
             meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
