@@ -80,10 +80,19 @@ def add(buffer: ReplayBuffer, transitions: Transition) -> ReplayBuffer:
     )
 
 
+def sample_rows(buffer: ReplayBuffer, key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """Row indices of `shape`, uniform with replacement over the filled part (row 0 on an empty buffer)."""
+    return jax.random.randint(key, shape, 0, jnp.maximum(buffer.size, 1))
+
+
+def gather(buffer: ReplayBuffer, rows: jax.Array) -> Transition:
+    """The stored transitions at `rows` (any shape of int indices)."""
+    return jax.tree.map(lambda store: store[rows], buffer.data)
+
+
 def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Transition:
     """`batch_size` rows drawn uniformly, with replacement, from the filled part.
 
     On an empty buffer it returns copies of row 0 (zeros); callers gate updates on `size`.
     """
-    rows = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
-    return jax.tree.map(lambda store: store[rows], buffer.data)
+    return gather(buffer, sample_rows(buffer, key, (batch_size,)))

@@ -166,26 +166,44 @@ class Trainer:
 
         return jax.lax.cond(to_val, to_validation, to_train, members)
 
+    def _member_updates(self, train: Any, buf: buffer_lib.ReplayBuffer, key: jax.Array,
+                        healthy: jax.Array) -> tuple[Any, jax.Array, dict]:
+        """One member's `num_envs × utd` updates of an iteration: (train state, still healthy, mean metrics).
+
+        The buffer does not change during them, so every batch's rows are drawn before the first;
+        the metrics are summed in the loop's carry, and non-finite values are acted on once: a member
+        that produced one anywhere in the iteration gets back the state it had at the iteration's start."""
+        n_updates = self.spec.num_envs * self.spec.utd
+        keys = jax.vmap(jax.random.split)(jax.random.split(key, n_updates))  # (sample, update) per update
+        with jax.named_scope("sample"):
+            rows = jax.vmap(lambda k: buffer_lib.sample_rows(buf, k, (self.spec.batch_size,)))(keys[:, 0])
+        shapes = jax.eval_shape(self.algo.update, train, buffer_lib.gather(buf, rows[0]), keys[0, 1])[1]
+        sums = jax.tree.map(lambda s: jnp.zeros(s.shape, jnp.float32), shapes)
+
+        def body(carry, xs):
+            ts, bad, sums = carry
+            rows_k, k_update = xs
+            with jax.named_scope("gather"):
+                batch = buffer_lib.gather(buf, rows_k)
+            with jax.named_scope("update"):
+                ts, metrics = self.algo.update(ts, batch, k_update)
+            with jax.named_scope("metrics"):
+                bad = jnp.logical_or(bad, metrics["nonfinite_frac"] > 0)
+                sums = jax.tree.map(lambda a, m: a + m.astype(jnp.float32), sums, metrics)
+            return (ts, bad, sums), None
+
+        (new, bad, sums), _ = jax.lax.scan(body, (train, jnp.zeros((), bool), sums), (rows, keys[:, 1]))
+        with jax.named_scope("guard"):
+            ok = jnp.logical_and(healthy, jnp.logical_not(bad))
+            train = jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, train)
+        return train, ok, jax.tree.map(lambda a: a / n_updates, sums)
+
     def _updates(self, members: MemberState, keys: jax.Array, learn: jax.Array) -> tuple[MemberState, dict]:
         n_updates = self.spec.num_envs * self.spec.utd
 
-        def one_member(train, buf, key, healthy):
-            def body(carry, k):
-                ts, ok = carry
-                k_sample, k_update = jax.random.split(k)
-                batch = buffer_lib.sample(buf, k_sample, self.spec.batch_size)
-                new, metrics = self.algo.update(ts, batch, k_update)
-                # A member whose update produced a non-finite value keeps its last finite state.
-                ok = jnp.logical_and(ok, metrics["nonfinite_frac"] == 0)
-                ts = jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, ts)
-                return (ts, ok), metrics
-
-            (train, ok), metrics = jax.lax.scan(body, (train, healthy), jax.random.split(key, n_updates))
-            return train, ok, jax.tree.map(lambda x: jnp.mean(x.astype(jnp.float32)), metrics)
-
         def run(m):
             healthy = m.diverged == 0
-            train, ok, metrics = jax.vmap(one_member)(m.train, m.buffer, keys, healthy)
+            train, ok, metrics = jax.vmap(self._member_updates)(m.train, m.buffer, keys, healthy)
             newly = jnp.logical_and(healthy, jnp.logical_not(ok))
             return m.replace(train=train, diverged=jnp.where(newly, 1, m.diverged)), metrics
 
@@ -226,16 +244,22 @@ class Trainer:
         members = members.replace(key=split[:, 0])
         spec = self.spec
         explore = state.step < spec.initial_steps
-        actions = self._act(members, split[:, 1], explore)
+        # The named scopes label each part's kernels in the compiled program (studies/trainer/loop_profile.py).
+        with jax.named_scope("act"):
+            actions = self._act(members, split[:, 1], explore)
         obs = members.env.obs
-        members, episode = self._env_step(members, actions)
+        with jax.named_scope("env_step"):
+            members, episode = self._env_step(members, actions)
         to_val = (state.iteration % max(spec.val_every, 1) == 0) if spec.val_every > 0 else jnp.array(False)
-        members = self._store(members, obs, actions, to_val)
+        with jax.named_scope("store"):
+            members = self._store(members, obs, actions, to_val)
         step = state.step + spec.num_envs
         learn = step >= max(spec.update_after, spec.batch_size)
-        members, metrics = self._updates(members, split[:, 2], learn)
+        with jax.named_scope("updates"):
+            members, metrics = self._updates(members, split[:, 2], learn)
         members = self._reset_networks(members, split[:, 3], state.step, step)
-        members = self._guard_env(members, step)
+        with jax.named_scope("guard_env"):
+            members = self._guard_env(members, step)
         return LoopState(members=members, step=step, iteration=state.iteration + 1), {**metrics, **episode}
 
     def _chunk(self, state: LoopState) -> tuple[LoopState, dict]:

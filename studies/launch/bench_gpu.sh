@@ -2,8 +2,13 @@
 # The GPU measurements of the env and trainer studies, in parts run in the order given, each capped
 # so a slow one cannot take the others' time. JSONs and logs go to $OUT (copy them under results/).
 #   usage: OUT=DIR bash studies/launch/bench_gpu.sh [part...]
-#   parts: trainer goal2 rest stability-episodes fidelity (default: goal2; goal2 takes up to 540 s
-#   at the default GOAL2_CAP and rest up to 300 s).
+#   parts: trainer updates loop goal2 rest stability-episodes fidelity (default: goal2; goal2 takes up
+#   to 540 s at the default GOAL2_CAP and rest up to 300 s).
+#   updates: the update alone, OPAC², SAC and TD3 with 5 members at fp32 and TF32, beside the anchor
+#   update (ANCHOR=path of anchor_update.py) in the same job.
+#   loop: train.py's loop profiled (studies/trainer/loop_profile.py) on LOOP_ENV (PointPush2) with
+#   LOOP_ALGOS (opac2) at LOOP_ENVS (256) envs x 5 members; with BASE=DIR, a folder holding another
+#   version's opac2_jax and envs_mjx, the same study runs against that version first.
 #   stability-episodes runs the 64 x 10,000-step stability run as what it is, 640 whole 1000-step
 #   episodes per env, in blocks of STAB_BLOCK envs (default 192): it reads
 #   results/envs/stability_gpu.json for what is done, runs the next blocks of STAB_ENVS in order
@@ -21,6 +26,23 @@ for part in $PARTS; do
       timeout 330 python3 -m studies.trainer.benchmark --gpu --update-members 1 --updates 100 --num-envs 64 \
         --members 5 --iterations 50 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
       echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;
+    updates)  # the update alone at both precisions, and the anchor in the same job
+      for prec in highest default; do
+        [ -n "${ANCHOR:-}" ] && JAX_DEFAULT_MATMUL_PRECISION=$prec timeout 120 python3 "$ANCHOR" 1 5 > "$OUT/anchor_$prec.jsonl"
+        timeout 240 python3 -m studies.trainer.update_profile --algos opac2,sac,td3 --members 5 --updates 500 \
+          --precision $prec --label "5 members, $prec" --out "$OUT/update_profile_$prec.json" > "$OUT/updates_$prec.log" 2>&1
+        echo "updates $prec rc $?"; cat "$OUT/anchor_$prec.jsonl" 2>/dev/null; tail -n 3 "$OUT/updates_$prec.log"
+      done ;;
+    loop)  # where an iteration of the real loop goes, this version and (BASE) another one
+      args="--env ${LOOP_ENV:-PointPush2} --algos ${LOOP_ALGOS:-opac2} --members 5 --num-envs ${LOOP_ENVS:-256}"
+      if [ -n "${BASE:-}" ]; then
+        (cd "$BASE" && PYTHONPATH="$OLDPWD${PYTHONPATH:+:$PYTHONPATH}" timeout ${LOOP_CAP:-300} python3 -m \
+          studies.trainer.loop_profile $args --label base --out "$OUT/loop_profile_base.json") > "$OUT/loop_base.log" 2>&1
+        echo "loop base rc $?"; tail -n 3 "$OUT/loop_base.log"
+      fi
+      timeout ${LOOP_CAP:-300} python3 -m studies.trainer.loop_profile $args --trace /tmp/loop_trace --label current \
+        --out "$OUT/loop_profile.json" > "$OUT/loop.log" 2>&1
+      echo "loop rc $?"; tail -n 3 "$OUT/loop.log" ;;
     goal2)  # Car and Doggo throughput at 80 / 1280 / 8192 envs, one capped process per env (JSON after
       # every size), then the three Point envs, PointGoal2 being the same-run GPU baseline.
       # GOAL2_CAP: seconds per Car/Doggo env; POINT_CAP: seconds for the Point process.
@@ -58,6 +80,6 @@ for part in $PARTS; do
       timeout 560 python3 -m studies.envs.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1
       echo "fidelity rc $?"; tail -n 10 "$OUT/fidelity.log" ;;
-    *) echo "unknown part $part (parts: trainer goal2 rest stability-episodes fidelity)" >&2; exit 2 ;;
+    *) echo "unknown part $part (parts: trainer updates loop goal2 rest stability-episodes fidelity)" >&2; exit 2 ;;
   esac
 done

@@ -22,6 +22,7 @@ import os
 import pathlib
 import re
 import time
+from typing import Iterator
 
 import jax
 import numpy as np
@@ -53,13 +54,14 @@ def _computations(hlo: str) -> tuple[dict[str, list[str]], str]:
     return comps, entry
 
 
-def loop_launches(hlo: str) -> dict[str, int]:
-    """Kernel-launching instructions by opcode in one iteration of the program's loops: the while
-    bodies and what they run (fusion bodies and reduction regions belong to one launch)."""
+def launch_lines(hlo: str) -> Iterator[tuple[str, str, int]]:
+    """(opcode, instruction line, loop depth) of every kernel-launching instruction of the program,
+    each once; depth counts the while bodies around it (fusion bodies and reduction regions belong to
+    their launch)."""
     comps, entry = _computations(hlo)
-    counts, seen, todo = collections.Counter(), set(), [(entry, False)]
+    seen, todo = set(), [(entry, 0)]
     while todo:
-        name, in_loop = todo.pop()
+        name, depth = todo.pop()
         if name in seen or name not in comps:
             continue
         seen.add(name)
@@ -72,11 +74,15 @@ def loop_launches(hlo: str) -> dict[str, int]:
                 for edge in _CONTROL.finditer(line):
                     names = [edge.group(1)] if edge.group(1) else [
                         c.strip().lstrip("%") for c in edge.group(2).split(",")]
-                    loop = in_loop or edge.group(0).startswith("body")
-                    todo += [(n, loop) for n in names]
-            elif in_loop and op not in _FREE:
-                counts[op] += 1
-    return dict(counts)
+                    todo += [(n, depth + edge.group(0).startswith("body")) for n in names]
+            elif op not in _FREE:
+                yield op, line, depth
+
+
+def loop_launches(hlo: str) -> dict[str, int]:
+    """Kernel-launching instructions by opcode in one iteration of the program's loops: the while
+    bodies and what they run (a loop nested in the body counts once)."""
+    return dict(collections.Counter(op for op, _, depth in launch_lines(hlo) if depth > 0))
 
 
 def _trace_events(logdir: pathlib.Path) -> list[dict]:
@@ -88,23 +94,27 @@ def _trace_events(logdir: pathlib.Path) -> list[dict]:
     return data["traceEvents"] if isinstance(data, dict) else data
 
 
-def summarise_trace(events: list[dict], n_updates: int) -> dict:
-    """Kernels per update, device-busy µs per update and the costliest kernels, from the GPU stream lines."""
+def device_kernels(events: list[dict]) -> list[dict]:
+    """The kernel events of a perfetto trace: complete events on a GPU process's stream lines."""
     procs = {e["pid"]: e.get("args", {}).get("name", "") for e in events
              if e.get("ph") == "M" and e.get("name") == "process_name"}
     threads = {(e["pid"], e["tid"]): e.get("args", {}).get("name", "") for e in events
                if e.get("ph") == "M" and e.get("name") == "thread_name"}
     device = {p for p, n in procs.items() if "GPU" in n or "/device:" in n}
-    kernels = [e for e in events if e.get("ph") == "X" and e.get("pid") in device
-               and threads.get((e["pid"], e.get("tid")), "").lower().startswith("stream")]
+    return [e for e in events if e.get("ph") == "X" and e.get("pid") in device
+            and threads.get((e["pid"], e.get("tid")), "").lower().startswith("stream")]
+
+
+def summarise_trace(events: list[dict], n_updates: int) -> dict:
+    """Kernels per update, device-busy µs per update and the costliest kernels, from the GPU stream lines."""
+    kernels = device_kernels(events)
     by_name = collections.defaultdict(float)
     for e in kernels:
         by_name[e.get("name", "?")] += float(e.get("dur", 0.0))
     top = sorted(by_name.items(), key=lambda kv: -kv[1])[:12]
     return {"kernels_per_update": len(kernels) / n_updates,
             "busy_us_per_update": sum(float(e.get("dur", 0.0)) for e in kernels) / n_updates,
-            "top_kernels_us_per_update": {k: v / n_updates for k, v in top},
-            "device_lines": sorted({threads.get((e["pid"], e.get("tid")), "") for e in kernels})}
+            "top_kernels_us_per_update": {k: v / n_updates for k, v in top}}
 
 
 def profile(algo_name: str, members: int, n_updates: int, trace_dir: pathlib.Path | None) -> dict:
@@ -133,16 +143,31 @@ def profile(algo_name: str, members: int, n_updates: int, trace_dir: pathlib.Pat
     return row
 
 
+def add_common_args(p: argparse.ArgumentParser) -> None:
+    """The options every profile study shares: precision, trace folder, label and output file."""
+    p.add_argument("--precision", default="highest", choices=("highest", "high", "default"),
+                   help="jax_default_matmul_precision ('default' is TF32 on recent NVIDIA cards)")
+    p.add_argument("--trace", type=pathlib.Path, default=None, help="also trace one timed call into this folder")
+    p.add_argument("--label", default="", help="a name for this code or configuration, stored in each row")
+    p.add_argument("--out", required=True)
+
+
+def write_rows(module: str, a: argparse.Namespace, rows: list[dict]) -> None:
+    """The rows with the command, XLA flags, card and jax version, as `a.out`'s JSON."""
+    out = {"command": f"python -m {module} " + " ".join(
+               f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if v not in (None, "")),
+           "xla_flags": os.environ.get("XLA_FLAGS", ""), "device_kind": jax.devices()[0].device_kind,
+           "jax": jax.__version__, "rows": rows}
+    with open(a.out, "w") as f:
+        json.dump(out, f, indent=2)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algos", default="opac2")
     p.add_argument("--members", default="5")
     p.add_argument("--updates", type=int, default=1000, help="updates per timed scan")
-    p.add_argument("--precision", default="highest", choices=("highest", "high", "default"),
-                   help="jax_default_matmul_precision ('default' is TF32 on recent NVIDIA cards)")
-    p.add_argument("--trace", type=pathlib.Path, default=None, help="also trace one scan into this folder")
-    p.add_argument("--label", default="", help="a name for this configuration, stored in each row")
-    p.add_argument("--out", required=True)
+    add_common_args(p)
     a = p.parse_args()
     jax.config.update("jax_default_matmul_precision", a.precision)
     rows = []
@@ -150,12 +175,7 @@ def main() -> None:
         for m in (int(x) for x in a.members.split(",")):
             rows.append({"label": a.label, "precision": a.precision, **profile(name, m, a.updates, a.trace)})
             print(json.dumps({k: v for k, v in rows[-1].items() if k != "launches_by_op"}), flush=True)
-    out = {"command": "python -m studies.trainer.update_profile " + " ".join(
-               f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if v not in (None, "")),
-           "xla_flags": os.environ.get("XLA_FLAGS", ""), "device_kind": jax.devices()[0].device_kind,
-           "jax": jax.__version__, "rows": rows}
-    with open(a.out, "w") as f:
-        json.dump(out, f, indent=2)
+    write_rows("studies.trainer.update_profile", a, rows)
 
 
 if __name__ == "__main__":
