@@ -33,7 +33,18 @@ def parse(argv: list[str] | None) -> TrainConfig:
         raise ConfigError(_first_message(captured.getvalue()))
 
 
+def check(argv: list[str] | None) -> TrainConfig:
+    """The config a command line runs, every value within its domain, nothing built or written;
+    ConfigError for bad input (what `main` prints as one line with exit code 2)."""
+    from opac2_jax.runner import checked_config
+
+    return checked_config(parse(argv))[0]
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Exit codes: 0 done or stopped by a signal after checkpointing, 2 bad input, 3 a member
+    diverged, 4 no first chunk in time (watchdog), 128 + N a signal N ended the start-up or a
+    second signal stopped the run (130 for Ctrl-C, 143 for SIGTERM)."""
     try:
         cfg = parse(argv)
         from opac2_jax.runner import run

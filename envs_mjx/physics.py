@@ -27,6 +27,12 @@ FAST_MIN_TIMESTEP = 0.005  # the "fast" preset's smallest timestep (s)
 PRESETS = ("default", "fast", "faithful")
 
 
+def _option(default: Any, domain: str) -> Any:
+    """A field with its allowed values, in the interval notation train.py checks --physics against
+    (`opac2_jax.domains`)."""
+    return dataclasses.field(default=default, metadata={"domain": domain})
+
+
 @dataclasses.dataclass(frozen=True)
 class Physics:
     """How the control period is simulated. Defaults are justified in docs/fidelity.md.
@@ -37,27 +43,27 @@ class Physics:
     `condim` applies to those pairs. `faithful()` gives SG's settings.
     """
 
-    timestep: float | None = None  # None: the robot's original timestep
-    substeps: int | None = None  # None: the robot's original frameskip (10)
-    solver: str = "newton"  # "newton" | "cg"
+    timestep: float | None = _option(None, "(0, inf)")  # None: the robot's original timestep
+    substeps: int | None = _option(None, "[1, inf)")  # None: the robot's original frameskip (10)
+    solver: str = _option("newton", "{newton, cg}")
     # None: the robot's default (`Robot.solver`, else SOLVER_DEFAULTS: Newton 2/4, condim 3)
-    iterations: int | None = None
-    ls_iterations: int | None = None
-    integrator: str = "euler"  # "euler" | "implicitfast"
-    condim: int | None = None  # condim of the kept contact pairs (SG: 6)
+    iterations: int | None = _option(None, "[1, inf)")
+    ls_iterations: int | None = _option(None, "[1, inf)")
+    integrator: str = _option("euler", "{euler, implicitfast}")
+    condim: int | None = _option(None, "{1, 3, 4, 6}")  # condim of the kept contact pairs (SG: 6)
     prune: bool = True  # explicit contact pairs only (SG: False)
     vase_vase: bool = False  # keep vase-vase pairs when pruning (SG has them)
     # MJX broadphase cull: each collision group keeps its k nearest pairs by bounding-sphere distance.
     # Exact while no group has more than k overlapping bounding spheres (docs/fidelity.md). None: the
     # robot's default (`Robot.solver`); -1 off.
-    max_geom_pairs: int | None = None
+    max_geom_pairs: int | None = _option(None, "-1 or [1, inf)")
     eulerdamp: bool = True  # MuJoCo default: implicit joint damping in Euler
     # Engine: "jax" (MJX's JAX engine), "warp" (MuJoCo Warp, `pip install -e '.[warp]'`) or "auto"
     # (warp on a CUDA GPU where warp-lang imports, else jax); resolved by `resolve`.
-    impl: str = "auto"
+    impl: str = _option("auto", "{auto, jax, warp}")
     # Warp buffers: contacts and constraint rows per world; None: sized from the scene (`warp_sizes`).
-    naconmax: int | None = None
-    njmax: int | None = None
+    naconmax: int | None = _option(None, "[1, inf)")
+    njmax: int | None = _option(None, "[1, inf)")
     fast: bool = False  # resolve None timestep/substeps to the fast split instead of the original
 
     @staticmethod

@@ -8,9 +8,14 @@ which OPAC² policies have a state-dependent std), and Markowitz et al. 2023 for
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
+import math
 import pathlib
-from typing import Any, Optional
+from typing import Annotated, Any, Optional
+
+from opac2_jax import domains
+from opac2_jax.domains import within
 
 # A 1-D task (opac2_jax/toy_env.py) for tests and debugging: learns in seconds on a CPU.
 TEST_ENVS = ("ToyPointGoal",)
@@ -39,6 +44,32 @@ class ConfigError(ValueError):
     """A configuration that cannot run; train.py prints it as one line and exits 2."""
 
 
+def hparam_domain_text(name: str) -> str:
+    """The domain of hyperparameter `name`, as the HParams of the learners that have it declare it."""
+    from opac2_jax.algos import ALGORITHMS  # loads JAX: only when a domain is checked or shown
+
+    texts = {domains.domain_of(a.HParams, name) for a in ALGORITHMS.values() if name in a.hparam_fields()}
+    if len(texts) != 1 or None in texts:
+        raise AssertionError(f"hyperparameter {name!r} declares no single domain: {texts}")
+    return texts.pop()
+
+
+def hparam_domain(name: str) -> Any:
+    """The --help hint of a comma-list flag: its HParams field's domain, read when --help is shown."""
+    return domains.within(functools.partial(hparam_domain_text, name), "(a value or a comma list, each in {domain})")
+
+
+def physics_domains_text() -> str:
+    """Each --physics key with its allowed values, as envs_mjx.Physics declares them."""
+    from envs_mjx.physics import PRESETS, Physics
+
+    keys = [f"preset {{{', '.join(PRESETS)}}}"]
+    for f in dataclasses.fields(Physics):
+        text = domains.domain_of(Physics, f.name)
+        keys.append(f"{f.name} {text if text is not None else '{true, false}'}")
+    return ", ".join(keys)
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """Everything a run needs. Scalar hyperparameters given as comma lists become vmapped members."""
@@ -47,38 +78,44 @@ class TrainConfig:
     """Algorithm: opac2 (the paper's), or the baselines sac and td3."""
     env: str = "PointPush2"
     """One of the nine Safety Gym level-2 tasks, e.g. PointGoal2, CarButton2, DoggoPush2."""
-    num_seeds: int = 1
+    num_seeds: Annotated[int, within("[1, inf)")] = 1
     """Independent seeds, run side by side in one vmap."""
-    seed: int = 0
+    seed: Annotated[int, within("[0, 4294967295]")] = 0
     """Base seed; member k of a hyperparameter combination uses seed + k."""
-    total_steps: int = 5_000_000
+    total_steps: Annotated[int, within("[1, inf)")] = 5_000_000
     """Env steps per member (paper: 5M)."""
-    num_envs: int = 64
+    num_envs: Annotated[int, within("[1, inf)")] = 64
     """Parallel envs per member; each iteration then runs num_envs × utd updates. See
     docs/performance.md for the speed/staleness trade-off behind this default."""
-    utd: int = 1
+    utd: Annotated[int, within("[1, inf)")] = 1
     """Gradient updates per env step (the paper's ratio is 1)."""
-    batch_size: int = 256
-    buffer_size: int = 1_000_000
-    initial_steps: int = 10_000
-    """Env steps per member of uniform random actions before the policy acts (Table 1)."""
-    update_after: int = 1_000
-    """Env steps per member before the first gradient update (Spinning Up's default; the paper is silent)."""
-    chunk_steps: int = 10_000
+    batch_size: Annotated[int, within("[1, inf)")] = 256
+    """Transitions per gradient update (at most --buffer-size)."""
+    buffer_size: Annotated[int, within("[1, inf)")] = 1_000_000
+    """Replay buffer capacity per member, in transitions."""
+    initial_steps: Annotated[int, within("[0, inf)")] = 10_000
+    """Env steps per member of uniform random actions before the policy acts (Table 1); 0: the policy
+    acts from the first step."""
+    update_after: Annotated[int, within("[0, inf)")] = 1_000
+    """Env steps per member before the first gradient update (Spinning Up's default; the paper is
+    silent); updates wait at least until --batch-size transitions are stored, so 0 means as soon as that."""
+    chunk_steps: Annotated[int, within("[1, inf)")] = 10_000
     """Env steps per member between two metric records (and the earliest points for evaluations and
     checkpoints); rounded down to a multiple of --num-envs. Device calls inside a chunk are sized to
     a few seconds each, so progress shows early; the last chunk is shortened to end at --total-steps
     (rounded up to a multiple of --num-envs)."""
-    eval_every: int = 50_000
+    eval_every: Annotated[int, within("[0, inf)")] = 50_000
     """Env steps per member between evaluations; every run also ends with one. 0 turns evaluation off."""
-    eval_episodes: int = 4
+    eval_episodes: Annotated[int, within("[1, inf)")] = 4
     """Evaluation episodes per member and per mode (stochastic and mean action)."""
-    val_fraction: float = 0.05
-    """Fraction of collected transitions routed to the held-out validation buffer."""
-    val_buffer_size: int = 50_000
-    q_error_horizon: int = 500
+    val_fraction: Annotated[float, within("[0, 0.5)")] = 0.05
+    """Fraction of collected transitions routed to the held-out validation buffer (every
+    round(1 / fraction)-th iteration); 0 turns the validation buffer off."""
+    val_buffer_size: Annotated[int, within("[1, inf)")] = 50_000
+    """Validation buffer capacity per member, in transitions."""
+    q_error_horizon: Annotated[int, within("[1, 1000]")] = 500
     """Steps at the start of each eval episode used for the MC-return Q error (the tail is dropped)."""
-    reset_every: int = 0
+    reset_every: Annotated[int, within("[0, inf)")] = 0
     """Periodic network resets every this many env steps (0: off; the paper's resets use 200k)."""
     out: Optional[pathlib.Path] = None
     """Run directory (default runs/<env>__<algo>__<time>)."""
@@ -86,9 +123,10 @@ class TrainConfig:
     """Allow --out to point at an existing run directory, replacing it."""
     resume: Optional[pathlib.Path] = None
     """Continue the run in this directory from its last checkpoint, with its saved config."""
-    checkpoint_every: int = 100_000
+    checkpoint_every: Annotated[int, within("[0, inf)")] = 100_000
     """Env steps per member between checkpoints; 0 turns checkpoints off."""
-    keep_checkpoints: int = 3
+    keep_checkpoints: Annotated[int, within("[1, inf)")] = 3
+    """How many of the latest checkpoints are kept."""
     buffer_checkpoint: bool = True
     """Save the replay buffers in checkpoints (needed for an exact resume)."""
     drop_diverged: bool = False
@@ -98,30 +136,31 @@ class TrainConfig:
     """Also write TensorBoard event files."""
     progress: bool = True
     """Show a progress bar."""
-    first_chunk_timeout: float = 1800.0
+    first_chunk_timeout: Annotated[float, within("[0, inf)")] = 1800.0
     """Seconds from start until the first chunk must have finished (init, compile, first chunk); past
     it the run prints what it is waiting on and exits with code 4 instead of hanging. 0 turns it off."""
-    # Hyperparameter overrides: a value or a comma-separated list of values (each list entry is a member).
-    lr: Optional[str] = None
+    # Hyperparameter overrides: a value or a comma-separated list of values (each list entry is a member);
+    # each value must lie in the domain its learner's HParams field declares.
+    lr: Annotated[Optional[str], hparam_domain("lr")] = None
     """Learning rate of every network (default 1e-4; 5e-5 for Doggo)."""
-    alpha_lr: Optional[str] = None
+    alpha_lr: Annotated[Optional[str], hparam_domain("alpha_lr")] = None
     """Learning rate of log α (default 5e-4)."""
-    beta: Optional[str] = None
+    beta: Annotated[Optional[str], hparam_domain("beta")] = None
     """Cost weight β of r = i - β c (default per env, spec §11.1 / paper Table 2)."""
-    gamma: Optional[str] = None
+    gamma: Annotated[Optional[str], hparam_domain("gamma")] = None
     """Discount (default 0.99)."""
-    tau: Optional[str] = None
+    tau: Annotated[Optional[str], hparam_domain("tau")] = None
     """Polyak coefficient ρ of the target networks (default 0.995)."""
-    policy_noise: Optional[str] = None
+    policy_noise: Annotated[Optional[str], hparam_domain("policy_noise")] = None
     """TD3 target-policy smoothing noise (default 0.2)."""
-    noise_clip: Optional[str] = None
+    noise_clip: Annotated[Optional[str], hparam_domain("noise_clip")] = None
     """TD3 smoothing noise clip (default 0.5)."""
-    expl_noise: Optional[str] = None
+    expl_noise: Annotated[Optional[str], hparam_domain("expl_noise")] = None
     """TD3 exploration noise (default 0.1)."""
-    target_entropy: Optional[str] = None
+    target_entropy: Annotated[Optional[str], hparam_domain("target_entropy")] = None
     """Target entropy of the α update (default -|A|)."""
     # Static switches: they change the program, so they are not vmapped.
-    num_q: Optional[int] = None
+    num_q: Annotated[Optional[int], within("{1, 2}")] = None
     """Q networks for SAC/TD3 (default 2, clipped double Q; 1 turns it off)."""
     variant: str = "default"
     """OPAC² ablation: default, no_v, no_pg, no_target_v, original_sac."""
@@ -134,7 +173,7 @@ class TrainConfig:
     are set or under a multi-task SLURM job; 'on' always (cluster auto-detection); 'off' never."""
     matmul_precision: str = "highest"
     """XLA matmul precision: highest (default, reproducible fp32), high or default (TF32 on Ampere+ GPUs)."""
-    physics: str = ""
+    physics: Annotated[str, within(physics_domains_text, "(default: none; keys and their values: {domain})")] = ""
     """Env physics overrides, 'key=value,key=value' (see envs_mjx.make)."""
 
     def members_per_seed(self) -> list[dict[str, float]]:
@@ -173,26 +212,13 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGORITHMS)}")
     if cfg.env not in ENV_NAMES + TEST_ENVS:
         raise ConfigError(f"unknown env {cfg.env!r}; choose one of {', '.join(ENV_NAMES + TEST_ENVS)}")
-    for name in ("num_seeds", "total_steps", "num_envs", "utd", "batch_size", "buffer_size", "chunk_steps",
-                 "eval_episodes", "val_buffer_size", "keep_checkpoints"):
-        if getattr(cfg, name) <= 0:
-            raise ConfigError(f"--{name.replace('_', '-')} must be positive, got {getattr(cfg, name)}")
-    for name in ("initial_steps", "update_after", "eval_every", "reset_every", "checkpoint_every",
-                 "first_chunk_timeout"):
-        if getattr(cfg, name) < 0:
-            raise ConfigError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(cfg, name)}")
+    check_domains(cfg)
     if cfg.chunk_steps < cfg.num_envs:
         raise ConfigError(f"--chunk-steps {cfg.chunk_steps} is smaller than --num-envs {cfg.num_envs}")
     if cfg.batch_size > cfg.buffer_size:
         raise ConfigError(f"--batch-size {cfg.batch_size} is larger than --buffer-size {cfg.buffer_size}")
     if cfg.buffer_size < cfg.num_envs:
         raise ConfigError(f"--buffer-size {cfg.buffer_size} is smaller than --num-envs {cfg.num_envs}")
-    if not 0.0 <= cfg.val_fraction < 0.5:
-        raise ConfigError(f"--val-fraction must be in [0, 0.5), got {cfg.val_fraction}")
-    if cfg.q_error_horizon <= 0 or cfg.q_error_horizon > 1000:
-        raise ConfigError(f"--q-error-horizon must be in 1..1000, got {cfg.q_error_horizon}")
-    if cfg.num_q is not None and cfg.num_q not in (1, 2):
-        raise ConfigError(f"--num-q must be 1 or 2, got {cfg.num_q}")
     algo = ALGORITHMS[cfg.algo]
     defaults = TrainConfig()
     for name in sorted(set().union(*(a.options for a in ALGORITHMS.values()))):
@@ -208,7 +234,68 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
-    cfg.hparam_overrides()
+    if cfg.physics and cfg.env in TEST_ENVS:
+        raise ConfigError(f"--physics does not apply to {cfg.env}")
+    physics_options(cfg.physics)
+
+
+def flag(name: str) -> str:
+    """The command-line spelling of TrainConfig field `name`."""
+    return "--" + name.replace("_", "-")
+
+
+def check_domains(cfg: TrainConfig) -> None:
+    """Every numeric option within the domain its field declares, and every value of a comma list
+    within its hyperparameter's; ConfigError naming the first one outside (flag, value, domain)."""
+    try:
+        for f in dataclasses.fields(TrainConfig):
+            value = getattr(cfg, f.name)
+            if not domains.is_numeric(TrainConfig, f.name) or value is None:
+                continue
+            text = domains.domain_of(TrainConfig, f.name)
+            if text is None:
+                raise AssertionError(f"TrainConfig.{f.name} declares no domain")
+            domains.check(flag(f.name), value, text, integer=domains.value_type(TrainConfig, f.name) is int)
+        for name, values in cfg.hparam_overrides().items():
+            for value in values:
+                domains.check(flag(name), value, hparam_domain_text(name))
+    except domains.OutOfDomain as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def physics_options(text: str) -> dict[str, Any]:
+    """--physics 'timestep=0.004,substeps=5' as envs_mjx.make options, each a field of
+    envs_mjx.Physics (or `preset`) within the domain the field declares; ConfigError otherwise."""
+    from envs_mjx.physics import PRESETS, Physics, parse_options
+
+    try:
+        options = parse_options(text)
+    except ValueError as exc:
+        raise ConfigError(f"--physics: {exc}") from None
+    known = {f.name for f in dataclasses.fields(Physics)}
+    for key, value in options.items():
+        label = f"--physics {key}={value}"
+        if key == "preset":
+            if value not in PRESETS:
+                raise ConfigError(f"{label}: must be one of {', '.join(PRESETS)}")
+            continue
+        if key not in known:
+            raise ConfigError(f"--physics: unknown option {key!r}; valid: preset, {', '.join(sorted(known))}")
+        kind = domains.value_type(Physics, key)
+        text = domains.domain_of(Physics, key)
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ConfigError(f"{label}: must be true or false")
+        elif text is None:
+            raise AssertionError(f"Physics.{key} declares no domain")
+        else:
+            try:
+                domains.check(f"--physics {key}", value, text, integer=kind is int, sep="=")
+            except domains.OutOfDomain as exc:
+                raise ConfigError(str(exc)) from None
+            if kind is float:
+                options[key] = float(value)
+    return options
 
 
 def config_to_json(cfg: TrainConfig) -> dict[str, Any]:
@@ -224,3 +311,43 @@ def config_from_json(d: dict[str, Any]) -> TrainConfig:
         if kw.get(k) is not None:
             kw[k] = pathlib.Path(kw[k])
     return TrainConfig(**kw)
+
+
+def adjustments(cfg: TrainConfig, step: int = 0) -> list[str]:
+    """One line for each valid value the run carries out otherwise than written (rounded to whole
+    iterations or chunks), for runs whose command line sets one of the options involved; `step`:
+    where the run starts (a resume's checkpoint)."""
+    default = TrainConfig()
+    n = cfg.num_envs
+    window = max(1, cfg.chunk_steps // n) * n  # env steps between two records
+    end = math.ceil(cfg.total_steps / n) * n
+    notes: list[tuple[tuple[str, ...], str]] = []
+    if window != cfg.chunk_steps:
+        notes.append((("chunk_steps", "num_envs"), f"--chunk-steps {cfg.chunk_steps} is not a multiple of "
+                      f"--num-envs {n}: chunks are {window:,} steps"))
+    if end != cfg.total_steps:
+        notes.append((("total_steps", "num_envs"), f"--total-steps {cfg.total_steps} is not a multiple of "
+                      f"--num-envs {n}: the run stops at {end:,} steps"))
+    for name, what in (("eval_every", "evaluations run"), ("checkpoint_every", "checkpoints are written")):
+        every = getattr(cfg, name)
+        if every and every % window:
+            due = (step // every + 1) * every
+            first = min(end, math.ceil(due / window) * window)
+            notes.append(((name, "chunk_steps", "num_envs"), f"{flag(name)} {every} is not a multiple of the "
+                          f"{window:,}-step chunk: {what} at the end of the chunk that reaches each multiple, "
+                          f"the first at {first:,}"))
+    if cfg.val_fraction > 0:
+        every = int(round(1.0 / cfg.val_fraction))
+        if not math.isclose(1.0 / every, cfg.val_fraction, rel_tol=1e-9):
+            notes.append((("val_fraction",), f"--val-fraction {cfg.val_fraction}: every {every}th iteration goes "
+                          f"to the validation buffer, a fraction of {1.0 / every:.4g}"))
+    start = max(n, math.ceil(max(cfg.update_after, cfg.batch_size) / n) * n)
+    if start != cfg.update_after:
+        notes.append((("update_after", "batch_size", "num_envs"), f"--update-after {cfg.update_after}: updates "
+                      f"start at step {start:,} (whole iterations of --num-envs {n}, and at least --batch-size "
+                      f"{cfg.batch_size} steps)"))
+    random = math.ceil(cfg.initial_steps / n) * n
+    if random != cfg.initial_steps:
+        notes.append((("initial_steps", "num_envs"), f"--initial-steps {cfg.initial_steps}: actions are random "
+                      f"for the first {random:,} steps (whole iterations of --num-envs {n})"))
+    return [text for names, text in notes if any(getattr(cfg, k) != getattr(default, k) for k in names)]

@@ -5,18 +5,24 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
-import signal
+import shutil
 import sys
 import time
 import warnings
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from opac2_jax import config as cfg_lib
 from opac2_jax import rundir
 from opac2_jax.config import ConfigError, TrainConfig, config_from_json, config_to_json
+from opac2_jax.stopping import StopSignals
 from opac2_jax.watchdog import Watchdog
+
+# What the compile announcement says of a Safety Gym task: on a CPU XLA's own "Very slow compile?"
+# notice (logged as an error, with no flag to turn it off) comes 2 minutes into it.
+_COMPILE_TIME = ("usually takes 1-5 minutes on a CPU, about a minute on a GPU (XLA may print \"Very slow compile?\" "
+                 "meanwhile: a notice, not an error)")
 
 # Settings that may differ between a run and its resume.
 RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
@@ -72,43 +78,47 @@ def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
     return run_dir
 
 
-# ---------------------------------------------------------------------------------- the run
-class _Stop:
-    """SIGINT/SIGTERM set a flag; the loop checkpoints after the current chunk and exits 0."""
-
-    def __init__(self):
-        self.requested = False
-        self._previous = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-    def close(self) -> None:
-        """Give the process its previous handlers back (matters when run() is called in-process)."""
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-
-    def _handle(self, signum, frame):
-        if self.requested:  # a second signal: stop now
-            raise KeyboardInterrupt
-        self.requested = True
-        print(f"\n[opac2-jax] {signal.Signals(signum).name} received: finishing the chunk, then checkpointing.",
-              file=sys.stderr, flush=True)
-
-
-def run(cfg: TrainConfig) -> pathlib.Path:
-    """Train; returns the run directory. Raises ConfigError for bad input before writing anything."""
-    if cfg.resume is not None:
-        cfg = resolve_resume(cfg)
+def checked_config(cli: TrainConfig) -> tuple[TrainConfig, dict[str, Any]]:
+    """The config a command line runs (the saved one for --resume) and its --physics options, every
+    value within its domain; ConfigError before anything is built or written."""
+    cfg_lib.check_domains(cli)  # the command line's own values, before a resume merges them
+    cfg = resolve_resume(cli) if cli.resume is not None else cli
     cfg_lib.validate(cfg)
-    from opac2_jax import setup
+    return cfg, cfg_lib.physics_options(cfg.physics)
 
-    physics = setup.parse_physics(cfg.physics)
-    watchdog = Watchdog(cfg.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
+
+# ---------------------------------------------------------------------------------- the run
+def run(cfg: TrainConfig) -> pathlib.Path:
+    """Train; returns the run directory. Raises ConfigError for bad input before writing anything.
+
+    Stop signals are answered from the first line on (`opac2_jax.stopping`): during start-up by
+    ending the process at once, while training by stopping after the current chunk."""
+    stopper = StopSignals()
     try:
-        return _run(cfg, physics, watchdog)
+        cfg, physics = checked_config(cfg)
+        watchdog = Watchdog(cfg.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
+        try:
+            return _run(cfg, physics, watchdog, stopper)
+        finally:
+            watchdog.finish()
     finally:
-        watchdog.finish()
+        stopper.close()
 
 
-def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathlib.Path:
+def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
+    """What a signal during a fresh run's start-up does to its directory: it holds no checkpoint, so
+    it goes (the directory itself only where this run created it)."""
+    def cleanup() -> str:
+        if created:
+            shutil.rmtree(run_dir, ignore_errors=True)
+            return f"; {run_dir} removed"
+        for child in list(run_dir.iterdir()):
+            shutil.rmtree(child, ignore_errors=True) if child.is_dir() else child.unlink(missing_ok=True)
+        return f"; {run_dir} emptied"
+    return cleanup
+
+
+def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper: StopSignals) -> pathlib.Path:
     """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
     from opac2_jax import cpu_pool
 
@@ -144,7 +154,10 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
     watchdog.enter("the other processes (run directory)")
     dist.barrier("run directory checked")
     if dist.is_primary():
+        created = not run_dir.exists()
         prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen above, once
+        if cfg.resume is None:
+            stopper.on_startup_stop(_startup_cleanup(run_dir, created))
     dist.barrier("run directory ready")
 
     spec = setup.loop_spec(cfg)
@@ -199,9 +212,9 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
     step = int(state.step)
     # The run stops exactly at --total-steps, rounded up to whole iterations of num_envs steps.
     end_step = math.ceil(cfg.total_steps / cfg.num_envs) * cfg.num_envs
-    if end_step != cfg.total_steps and primary:
-        print(f"[opac2-jax] --total-steps {cfg.total_steps} is not a multiple of --num-envs {cfg.num_envs}: "
-              f"the run stops at {end_step:,} steps", flush=True)
+    if primary:
+        for note in cfg_lib.adjustments(cfg, step):
+            print(f"[opac2-jax] {note}", flush=True)
     next_eval = _next_multiple(step, cfg.eval_every)
     will_eval = bool(cfg.eval_every) and step < end_step  # every run ends with an evaluation
     if resumed_from is not None and cfg.eval_every and resumed_from % cfg.eval_every:
@@ -212,12 +225,16 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
     eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
     eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
     watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
+    if primary:
+        print(f"[opac2-jax] compiling the chunk{' and the evaluation' if will_eval else ''}: this "
+              f"{'takes a few seconds' if cfg.env in cfg_lib.TEST_ENVS else _COMPILE_TIME}", flush=True)
     chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, mesh, with_eval=will_eval)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
           f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
 
-    stopper = _Stop()
+    stopper.training(checkpoints=checkpointer is not None, last_checkpoint=resumed_from,
+                     resume_hint=f"resume with: python train.py --resume {run_dir}")
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
     eval_s = 0.0
@@ -276,13 +293,13 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog) -> pathl
             stop_diverged = bool(newly) and not cfg.drop_diverged
             if checkpointer and (step >= next_ckpt or stop or step >= end_step or newly):
                 checkpointer.save(state, {"step": step})
+                stopper.checkpointed(step)
                 next_ckpt = _next_multiple(step, cfg.checkpoint_every)
             if stop_diverged:
                 raise FloatingPointError(
                     f"member(s) {newly} diverged; checkpoint written at step {step}. Rerun with "
                     f"--resume {run_dir} --drop-diverged to continue with the healthy members")
     finally:
-        stopper.close()
         progress.close()
         writer.close()
         rundir.write_timing(run_dir, {

@@ -23,16 +23,6 @@ from opac2_jax.config import ConfigError, TrainConfig
 from opac2_jax.loop import LoopSpec, LoopState, Trainer
 
 
-def parse_physics(text: str) -> dict[str, Any]:
-    """--physics 'timestep=0.004,substeps=5' as envs_mjx.make options."""
-    from envs_mjx.physics import parse_options
-
-    try:
-        return parse_options(text)
-    except ValueError as exc:
-        raise ConfigError(f"--physics: {exc}")
-
-
 def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
     """A Safety Gym task from envs_mjx, or the toy env of the tests.
 
@@ -134,7 +124,7 @@ def restore_run(run_dir: pathlib.Path) -> Restored:
     except (rundir.RunDirError, KeyError, TypeError) as exc:
         raise ConfigError(f"{run_dir}: config.json cannot be read ({exc})")
     algo, algo_config, members, hparams = build_algorithm(cfg)
-    env = make_env(cfg.env, parse_physics(cfg.physics))
+    env = make_env(cfg.env, cfg_lib.physics_options(cfg.physics))
     trainer = Trainer(env, algo, algo_config, loop_spec(cfg, chunk_iterations=1))
     template = trainer.init(*init_inputs(members, hparams))
     ckpt = Checkpointer(run_dir, cfg.keep_checkpoints, with_buffers=False)  # reads only

@@ -46,10 +46,9 @@ import tyro
 _cli = tyro.cli
 def cli(*a, **k):
     cfg = _cli(*a, **k)
-    from opac2_jax import config, setup
+    from opac2_jax import config
     if isinstance(cfg, config.TrainConfig) and cfg.resume is None:  # train.py: its checks before a run
         config.validate(cfg)
-        setup.parse_physics(cfg.physics)
     raise Parsed()
 tyro.cli = cli
 out = []

@@ -45,6 +45,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from opac2_jax import networks as nets
+from opac2_jax.domains import check_fields, option
 from opac2_jax.algos.common import (
     TrainState,
     adam_init,
@@ -72,25 +73,24 @@ ENTROPY_STRATEGIES = ("bonus", "max_entropy", "none")
 class Config:
     """Static structure of an OPAC² learner; `None` fields take the variant's default."""
 
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = option((256, 256), "[1, inf)")  # units per layer
     activation: Optional[str] = None  # tanh (relu for original_sac)
     state_dependent_std: Optional[bool] = None  # False (True for original_sac); Appendix B: True on Doggo/Button
-    num_q: Optional[int] = None  # 1 (2 for original_sac)
+    num_q: Optional[int] = option(None, "[1, inf)")  # 1 (2 for original_sac)
     variant: str = "default"
     entropy: str = "bonus"
     normalize_advantage: bool = True
-    adv_eps: float = 1e-8
-    log_std_init: float = 0.0
-    batch_size: int = 256
+    adv_eps: float = option(1e-8, "(0, inf)")
+    log_std_init: float = option(0.0, "(-inf, inf)")
+    batch_size: int = option(256, "[1, inf)")
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"unknown OPAC² variant {self.variant!r}; choose one of {', '.join(VARIANTS)}")
         if self.entropy not in ENTROPY_STRATEGIES:
             raise ValueError(f"unknown entropy strategy {self.entropy!r}; choose one of {', '.join(ENTROPY_STRATEGIES)}")
-        if self.num_q is not None and self.num_q < 1:
-            raise ValueError(f"num_q must be >= 1, got {self.num_q}")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        check_fields(self)  # each field within its declared domain (ValueError)
         nets.activation_fn(self.resolved_activation)
 
     @property
@@ -144,13 +144,13 @@ class Config:
 class HParams:
     """Traced scalar hyperparameters (vmappable like seeds); defaults from Table 1 and Appendix B."""
 
-    lr: float = 1e-4  # Q, V and π (Point/Car; 5e-5 for Doggo)
-    alpha_lr: float = 5e-4  # log α
-    beta: float = 0.0  # cost weight; per env in opac2_jax.config
-    gamma: float = 0.99
-    tau: float = 0.995  # polyak weight kept on the target
-    target_entropy: float = math.nan  # NaN: −|A|
-    init_log_alpha: float = 0.0
+    lr: float = option(1e-4, "(0, inf)")  # Q, V and π (Point/Car; 5e-5 for Doggo)
+    alpha_lr: float = option(5e-4, "(0, inf)")  # log α
+    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.config
+    gamma: float = option(0.99, "[0, 1)")
+    tau: float = option(0.995, "[0, 1]")  # polyak weight kept on the target
+    target_entropy: float = option(math.nan, "(-inf, inf) or nan")  # NaN: −|A|
+    init_log_alpha: float = option(0.0, "(-inf, inf)")
 
 
 # ---------------------------------------------------------------------- networks

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from opac2_jax import networks as nets
+from opac2_jax.domains import check_fields, option
 from opac2_jax.algos.common import (
     TrainState,
     adam_init,
@@ -49,17 +50,16 @@ from opac2_jax.buffer import Transition
 class Config:
     """Static structure of a SAC learner."""
 
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = option((256, 256), "[1, inf)")  # units per layer
     activation: str = "relu"
     state_dependent_std: bool = True
-    num_q: int = 2
-    log_std_init: float = 0.0
-    batch_size: int = 256
+    num_q: int = option(2, "[1, inf)")
+    log_std_init: float = option(0.0, "(-inf, inf)")
+    batch_size: int = option(256, "[1, inf)")
 
     def __post_init__(self) -> None:
-        if self.num_q < 1:
-            raise ValueError(f"num_q must be >= 1, got {self.num_q}")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        check_fields(self)  # each field within its declared domain (ValueError)
         nets.activation_fn(self.activation)
 
 
@@ -67,13 +67,13 @@ class Config:
 class HParams:
     """Traced scalar hyperparameters (vmappable like seeds); defaults from Table 1 and Appendix B."""
 
-    lr: float = 1e-4  # Q and π
-    alpha_lr: float = 5e-4  # log α
-    beta: float = 0.0  # cost weight; per env in opac2_jax.config
-    gamma: float = 0.99
-    tau: float = 0.995
-    target_entropy: float = math.nan  # NaN: −|A|
-    init_log_alpha: float = 0.0
+    lr: float = option(1e-4, "(0, inf)")  # Q and π
+    alpha_lr: float = option(5e-4, "(0, inf)")  # log α
+    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.config
+    gamma: float = option(0.99, "[0, 1)")
+    tau: float = option(0.995, "[0, 1]")
+    target_entropy: float = option(math.nan, "(-inf, inf) or nan")  # NaN: −|A|
+    init_log_alpha: float = option(0.0, "(-inf, inf)")
 
 
 def _policy_net(cfg: Config, action_size: int) -> nets.GaussianPolicy:

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from opac2_jax import networks as nets
+from opac2_jax.domains import check_fields, option
 from opac2_jax.algos.common import (
     TrainState,
     adam_step,
@@ -43,18 +44,15 @@ from opac2_jax.buffer import Transition
 class Config:
     """Static structure of a TD3 learner."""
 
-    hidden: tuple[int, ...] = (256, 256)
+    hidden: tuple[int, ...] = option((256, 256), "[1, inf)")  # units per layer
     activation: str = "relu"
-    num_q: int = 2
-    policy_delay: int = 2
-    batch_size: int = 256
+    num_q: int = option(2, "[1, inf)")
+    policy_delay: int = option(2, "[1, inf)")
+    batch_size: int = option(256, "[1, inf)")
 
     def __post_init__(self) -> None:
-        if self.num_q < 1:
-            raise ValueError(f"num_q must be >= 1, got {self.num_q}")
-        if self.policy_delay < 1:
-            raise ValueError(f"policy_delay must be >= 1, got {self.policy_delay}")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        check_fields(self)  # each field within its declared domain (ValueError)
         nets.activation_fn(self.activation)
 
 
@@ -62,13 +60,13 @@ class Config:
 class HParams:
     """Traced scalar hyperparameters (vmappable like seeds); defaults from Table 1 and Fujimoto et al."""
 
-    lr: float = 1e-4  # Q and actor
-    beta: float = 0.0  # cost weight; per env in opac2_jax.config
-    gamma: float = 0.99
-    tau: float = 0.995
-    policy_noise: float = 0.2  # target-policy smoothing σ
-    noise_clip: float = 0.5
-    expl_noise: float = 0.1
+    lr: float = option(1e-4, "(0, inf)")  # Q and actor
+    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.config
+    gamma: float = option(0.99, "[0, 1)")
+    tau: float = option(0.995, "[0, 1]")
+    policy_noise: float = option(0.2, "[0, inf)")  # target-policy smoothing σ
+    noise_clip: float = option(0.5, "[0, inf)")
+    expl_noise: float = option(0.1, "[0, inf)")
 
 
 def _actor_net(cfg: Config, action_size: int) -> nets.DeterministicActor:

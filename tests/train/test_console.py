@@ -6,7 +6,7 @@ import pathlib
 
 import pytest
 
-from opac2_jax import console, rundir, setup
+from opac2_jax import config, console, rundir, setup
 from opac2_jax.config import HPARAM_FLAGS, TrainConfig, config_to_json
 
 
@@ -39,7 +39,7 @@ def test_opac2_switches_print_as_used():
 
 def test_physics_overrides_and_the_printed_table(capsys):
     cfg = TrainConfig(algo="sac", env="PointGoal2", physics="timestep=0.004")
-    record = _record(cfg, setup.parse_physics(cfg.physics))
+    record = _record(cfg, config.physics_options(cfg.physics))
     assert dict(console.config_rows(record, pathlib.Path("r")))["physics"] == "timestep=0.004"
     console.print_config(record, pathlib.Path("r"))
     out = capsys.readouterr().out
