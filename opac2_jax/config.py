@@ -339,7 +339,7 @@ def adjustments(cfg: TrainConfig, step: int = 0) -> list[str]:
     if cfg.val_fraction > 0:
         every = int(round(1.0 / cfg.val_fraction))
         if not math.isclose(1.0 / every, cfg.val_fraction, rel_tol=1e-9):
-            notes.append((("val_fraction",), f"--val-fraction {cfg.val_fraction}: every {every}th iteration goes "
+            notes.append((("val_fraction",), f"--val-fraction {cfg.val_fraction}: one iteration in {every} goes "
                           f"to the validation buffer, a fraction of {1.0 / every:.4g}"))
     start = max(n, math.ceil(max(cfg.update_after, cfg.batch_size) / n) * n)
     if start != cfg.update_after:

@@ -164,3 +164,12 @@ def test_train_py_exits_2_with_one_line_and_no_directory(tmp_path, args, shown):
     assert res.returncode == 2, res.stderr[-2000:]
     assert res.stderr.splitlines() == [f"error: {shown}"]
     assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_adjusted_values_are_said_at_start():
+    from opac2_jax.config import adjustments
+
+    assert adjustments(TrainConfig()) == []  # the defaults' own rounding is not reported
+    notes = adjustments(TrainConfig(checkpoint_every=4000, val_fraction=0.3))
+    assert any("--checkpoint-every 4000" in n and "the first at 9,984" in n for n in notes), notes
+    assert "--val-fraction 0.3: one iteration in 3 goes to the validation buffer, a fraction of 0.3333" in notes
