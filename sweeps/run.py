@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
-import json
 import pathlib
 import subprocess
 import sys
@@ -24,10 +23,12 @@ except ModuleNotFoundError:  # Python 3.10
 
 from opac2_jax import rundir
 from opac2_jax.config import ConfigError, TrainConfig, validate
+from sweeps import estimate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run from a checkout
-# Measured env-steps/s per member, {algo: {env: sps}}: data, so it lives under results/ (studies/trainer).
-DEFAULT_THROUGHPUT = ROOT / "results" / "trainer" / "throughput.json"
+# The figures --dry-run prices runs from: training runs and benchmarks, and the rate table (sweeps/estimate.py).
+DEFAULT_RESULTS = ROOT / "results"
+DEFAULT_THROUGHPUT = DEFAULT_RESULTS / "trainer" / "throughput.json"
 # Keys a sweep may set: every TrainConfig field except the run-directory plumbing.
 ALLOWED = {f.name for f in dataclasses.fields(TrainConfig)} - {"out", "resume", "overwrite", "progress"}
 
@@ -110,16 +111,6 @@ def status(run_dir: pathlib.Path, total_steps: int) -> str:
     return "new"
 
 
-def estimate_seconds(run: Run, throughput: dict[str, Any]) -> float | None:
-    """Device seconds from the benchmarked env-steps/s per member, {algo: {env: sps}} (None if unmeasured)."""
-    cfg = TrainConfig(**run.settings)
-    table = throughput.get(cfg.algo, {})
-    sps = table.get(cfg.env)
-    if not sps:
-        return None
-    return cfg.total_steps / float(sps)
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sweeps.run", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -128,7 +119,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dry-run", action="store_true", help="list the runs and their estimated device time")
     p.add_argument("--shard", help="i/n: run only slice i of n")
     p.add_argument("--analyze", action="store_true", help="make the figure's tables and plots from finished runs")
-    p.add_argument("--throughput", type=pathlib.Path, default=DEFAULT_THROUGHPUT)
+    p.add_argument("--throughput", type=pathlib.Path, default=DEFAULT_THROUGHPUT,
+                   help="rate table for --dry-run (format: results/trainer/throughput.json)")
+    p.add_argument("--results", type=pathlib.Path, default=DEFAULT_RESULTS,
+                   help="training runs and benchmarks that --dry-run prices from")
+    p.add_argument("--device", choices=("H200", "H100"), help="card to price for (default: the one with most figures)")
+    p.add_argument("--engine", choices=estimate.ENGINES, default="warp",
+                   help="physics engine to price for where a run does not name one (auto picks warp on a CUDA GPU)")
     p.add_argument("--extra", default="", help="extra train.py flags, e.g. --extra='--total-steps 20000'")
     a = p.parse_args(argv)
     try:
@@ -152,16 +149,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{doc['figure']}: written to {out}")
         return 0
     if a.dry_run:
-        throughput = json.loads(a.throughput.read_text()) if a.throughput.exists() else {}
-        total = 0.0
-        print(f"{doc['name']}: {doc['figure']}")
-        for r in runs:
-            secs = estimate_seconds(r, throughput)
-            total += secs or 0.0
-            est = f"{secs / 3600:6.2f} h" if secs else "   n/a  "
-            print(f"  {est}  {status(root / r.name, TrainConfig(**r.settings).total_steps):8s} {r.name}")
-        print(f"{len(runs)} runs, estimated device time {total / 3600:.1f} h "
-              f"(from {a.throughput if throughput else 'no benchmark file'})")
+        model = estimate.Model.fit(estimate.load(a.results, a.throughput))
+        device = a.device or estimate.default_device(model.data)
+        rows = [(r.name, status(root / r.name, TrainConfig(**r.settings).total_steps),
+                 model.price(estimate.plan(r.settings, device, a.engine))) for r in runs]
+        print("\n".join(estimate.report(f"{doc['name']}: {doc['figure']}", rows, device, a.engine)))
         return 0
     for r in runs:
         run_dir = root / r.name
