@@ -115,13 +115,15 @@ def _best_of(fn, repeats: int = 3) -> float:
 def profile(env_name: str, algo_name: str, members: int, num_envs: int, iterations: int, physics: str,
             trace_dir: pathlib.Path | None) -> dict:
     """One row: the loop's ms per iteration, the update and the sim alone, and the breakdown."""
+    from envs_mjx.physics import parse_options
     from opac2_jax import setup
     from opac2_jax.config import TrainConfig
     from opac2_jax.loop import Trainer
 
     cfg = TrainConfig(algo=algo_name, env=env_name, num_seeds=members, num_envs=num_envs, physics=physics)
     algo, algo_config, member_list, hparams = setup.build_algorithm(cfg)
-    env = setup.make_env(cfg.env, setup.parse_physics(cfg.physics), setup.worlds_per_call(cfg, len(member_list)))
+    # envs_mjx parses the --physics string itself, so the study also runs against older versions (BASE)
+    env = setup.make_env(cfg.env, parse_options(cfg.physics), setup.worlds_per_call(cfg, len(member_list)))
     spec = setup.loop_spec(cfg)
     trainer = Trainer(env, algo, algo_config, spec)
     state = trainer.init(*setup.init_inputs(member_list, hparams))
