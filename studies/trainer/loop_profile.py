@@ -113,14 +113,14 @@ def _best_of(fn, repeats: int = 3) -> float:
 
 
 def profile(env_name: str, algo_name: str, members: int, num_envs: int, iterations: int, physics: str,
-            trace_dir: pathlib.Path | None) -> dict:
+            trace_dir: pathlib.Path | None, **settings: int) -> dict:
     """One row: the loop's ms per iteration, the update and the sim alone, and the breakdown."""
     from envs_mjx.physics import parse_options
     from opac2_jax import setup
     from opac2_jax.config import TrainConfig
     from opac2_jax.loop import Trainer
 
-    cfg = TrainConfig(algo=algo_name, env=env_name, num_seeds=members, num_envs=num_envs, physics=physics)
+    cfg = TrainConfig(algo=algo_name, env=env_name, num_seeds=members, num_envs=num_envs, physics=physics, **settings)
     algo, algo_config, member_list, hparams = setup.build_algorithm(cfg)
     # envs_mjx parses the --physics string itself, so the study also runs against older versions (BASE)
     env = setup.make_env(cfg.env, parse_options(cfg.physics), setup.worlds_per_call(cfg, len(member_list)))
@@ -166,7 +166,7 @@ def profile(env_name: str, algo_name: str, members: int, num_envs: int, iteratio
 
     hlo = program.as_text()
     row = {"env": env_name, "algo": algo_name, "members": members, "num_envs": num_envs, "physics": physics,
-           "iterations_timed": iterations, "compile_s": compile_s,
+           "settings": settings, "iterations_timed": iterations, "compile_s": compile_s,
            "ms_per_iteration": loop_s * 1e3, "env_steps_per_s_per_member": num_envs / loop_s,
            "us_per_update_alone": update_s * 1e6, "ms_updates_alone_per_iteration": n_updates * update_s * 1e3,
            "ms_sim_alone_per_iteration": sim_s * 1e3,
@@ -192,14 +192,17 @@ def main() -> None:
     p.add_argument("--num-envs", default="256", help="comma list")
     p.add_argument("--iterations", type=int, default=20, help="iterations per timed call")
     p.add_argument("--physics", default="", help="train.py's --physics string (default: the default engine)")
+    p.add_argument("--initial-steps", type=int, default=None, help="train.py's, e.g. 0 to skip the random phase on a CPU")
+    p.add_argument("--update-after", type=int, default=None, help="train.py's")
     add_common_args(p)
     a = p.parse_args()
     jax.config.update("jax_default_matmul_precision", a.precision)
+    settings = {k: getattr(a, k) for k in ("initial_steps", "update_after") if getattr(a, k) is not None}
     rows = []
     for name in a.algos.split(","):
         for e in (int(x) for x in a.num_envs.split(",")):
             rows.append({"label": a.label, "precision": a.precision,
-                         **profile(a.env, name, a.members, e, a.iterations, a.physics, a.trace)})
+                         **profile(a.env, name, a.members, e, a.iterations, a.physics, a.trace, **settings)})
             print(json.dumps({k: v for k, v in rows[-1].items() if k != "trace"}), flush=True)
             write_rows("studies.trainer.loop_profile", a, rows)  # after every row: a cut-short run keeps its rows
 
