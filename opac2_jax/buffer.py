@@ -60,23 +60,30 @@ def init(capacity: int, obs_size: int, action_size: int) -> ReplayBuffer:
     return ReplayBuffer(data=data, index=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
 
 
-def add(buffer: ReplayBuffer, transitions: Transition) -> ReplayBuffer:
-    """Insert n rows (leading axis of `transitions`) at the write index, overwriting the oldest on wrap."""
+def add(buffer: ReplayBuffer, transitions: Transition, keep: jax.Array | bool = True) -> ReplayBuffer:
+    """Insert n rows (leading axis of `transitions`) at the write index, overwriting the oldest on wrap.
+
+    `keep` (a traced bool) False writes nothing and leaves the buffer as it was: choosing the buffer
+    that takes a batch this way updates both in place, where a `lax.cond` between two writes copies
+    every buffer it returns (the whole replay memory, each iteration)."""
     n = transitions.obs.shape[0]
     cap = buffer.capacity
     if n > cap:
         # Duplicate scatter indices would make the surviving row unspecified.
         raise ValueError(f"cannot add {n} rows to a buffer of capacity {cap}")
+    keep = jnp.asarray(keep)
     rows = (buffer.index + jnp.arange(n, dtype=jnp.int32)) % cap
+    rows = jnp.where(keep, rows, cap)  # out of bounds: dropped by the scatter
     data = jax.tree.map(
-        lambda store, new: store.at[rows].set(new.astype(store.dtype).reshape((n,) + store.shape[1:])),
+        lambda store, new: store.at[rows].set(new.astype(store.dtype).reshape((n,) + store.shape[1:]), mode="drop"),
         buffer.data,
         transitions,
     )
+    added = jnp.where(keep, n, 0)
     return ReplayBuffer(
         data=data,
-        index=(buffer.index + n) % cap,
-        size=jnp.minimum(buffer.size + n, cap).astype(jnp.int32),
+        index=((buffer.index + added) % cap).astype(jnp.int32),
+        size=jnp.minimum(buffer.size + added, cap).astype(jnp.int32),
     )
 
 

@@ -155,16 +155,12 @@ class Trainer:
         tr = buffer_lib.Transition(
             obs=obs, action=actions, incentive=st.reward, cost=st.cost, next_obs=st.info["final_obs"],
             terminated=st.done, truncated=st.truncated)
+        add = jax.vmap(buffer_lib.add, in_axes=(0, 0, None))
         if self.spec.val_every <= 0:
-            return members.replace(buffer=jax.vmap(buffer_lib.add)(members.buffer, tr))
-
-        def to_train(m):
-            return m.replace(buffer=jax.vmap(buffer_lib.add)(m.buffer, tr))
-
-        def to_validation(m):
-            return m.replace(val_buffer=jax.vmap(buffer_lib.add)(m.val_buffer, tr))
-
-        return jax.lax.cond(to_val, to_validation, to_train, members)
+            return members.replace(buffer=add(members.buffer, tr, True))
+        # Both buffers are written in place; the one not chosen takes no rows.
+        return members.replace(buffer=add(members.buffer, tr, jnp.logical_not(to_val)),
+                               val_buffer=add(members.val_buffer, tr, to_val))
 
     def _member_updates(self, train: Any, buf: buffer_lib.ReplayBuffer, key: jax.Array,
                         healthy: jax.Array) -> tuple[Any, jax.Array, dict]:
@@ -201,18 +197,19 @@ class Trainer:
     def _updates(self, members: MemberState, keys: jax.Array, learn: jax.Array) -> tuple[MemberState, dict]:
         n_updates = self.spec.num_envs * self.spec.utd
 
-        def run(m):
-            healthy = m.diverged == 0
-            train, ok, metrics = jax.vmap(self._member_updates)(m.train, m.buffer, keys, healthy)
+        # The buffers go into the cond as operands only: a buffer the cond returned would be copied.
+        def run(train, diverged, buffer):
+            healthy = diverged == 0
+            train, ok, metrics = jax.vmap(self._member_updates)(train, buffer, keys, healthy)
             newly = jnp.logical_and(healthy, jnp.logical_not(ok))
-            return m.replace(train=train, diverged=jnp.where(newly, 1, m.diverged)), metrics
+            return train, jnp.where(newly, 1, diverged), metrics
 
-        def skip(m):
-            return m, _nan_like_output(lambda x: run(x)[1], m)
+        def skip(train, diverged, buffer):
+            return train, diverged, _nan_like_output(lambda *x: run(*x)[2], train, diverged, buffer)
 
-        members, metrics = jax.lax.cond(learn, run, skip, members)
+        train, diverged, metrics = jax.lax.cond(learn, run, skip, members.train, members.diverged, members.buffer)
         metrics["updates"] = jnp.where(learn, float(n_updates), 0.0) * jnp.ones(keys.shape[:1])
-        return members, metrics
+        return members.replace(train=train, diverged=diverged), metrics
 
     def _reset_networks(self, members: MemberState, keys: jax.Array, prev: jax.Array, step: jax.Array) -> MemberState:
         """Periodic resets (Nikishin et al. 2022): fresh networks and optimizers, same α and buffer.
@@ -222,10 +219,8 @@ class Trainer:
             return members
         due = prev // self.spec.reset_every < step // self.spec.reset_every
 
-        def reset(m):
-            return m.replace(train=jax.vmap(self.algo.reset_networks)(m.train, keys))
-
-        return jax.lax.cond(due, reset, lambda m: m, members)
+        train = jax.lax.cond(due, lambda t: jax.vmap(self.algo.reset_networks)(t, keys), lambda t: t, members.train)
+        return members.replace(train=train)
 
     def _guard_env(self, members: MemberState, step: jax.Array) -> MemberState:
         bad_obs = jnp.logical_not(jnp.all(jnp.isfinite(members.env.obs), axis=(1, 2)))

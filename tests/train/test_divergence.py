@@ -11,16 +11,16 @@ pytestmark = TOY_GROUP
 
 def test_nan_member_stops_the_run(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = run_train("--algo", "opac2", *TOY, "--total-steps", "1000", "--lr", "1e-3,nan", "--out", str(out))
+    rc = run_train("--algo", "opac2", *TOY, "--total-steps", "1000", "--lr", "1e-3,1e38", "--out", str(out))
     assert rc == 3
     err = capsys.readouterr().err
-    assert "member 1" in err and "lr=nan" in err and "non-finite" in err
+    assert "member 1" in err and "lr=1e+38" in err and "non-finite" in err
     assert any(p.name.isdigit() for p in (out / "checkpoints").iterdir())
 
 
 def test_drop_diverged_keeps_the_healthy_member(tmp_path):
     args = ["--algo", "opac2", *TOY, "--total-steps", "500"]
-    assert run_train(*args, "--lr", "1e-3,nan", "--drop-diverged", "--out", str(tmp_path / "both")) == 0
+    assert run_train(*args, "--lr", "1e-3,1e38", "--drop-diverged", "--out", str(tmp_path / "both")) == 0
     assert run_train(*args, "--lr", "1e-3", "--out", str(tmp_path / "alone")) == 0
     healthy = records(tmp_path / "both", 0)
     assert_records_close(healthy, records(tmp_path / "alone", 0))
