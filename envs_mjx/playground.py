@@ -1,13 +1,18 @@
 """The tasks as MuJoCo Playground envs, so Playground's wrappers and Brax's trainers run on them.
 
     env = PlaygroundEnv(envs_mjx.make("PointGoal2"))
-    train_env = mujoco_playground.wrapper.wrap_for_brax_training(env, episode_length=1000)
+    train_env = envs_mjx.playground.wrap_for_brax_training(env, episode_length=1000)
 
 Needs the `playground` extra. The whole envs_mjx `State` (physics and task state together) is the
-Playground state's `data`, so the wrapper's auto-reset, which restores only `data` and `obs`,
-restores a consistent episode start. `reward` is the incentive; the 0/1 cost, each cost term and
-`goal_met` are in `metrics`; `done` is termination only and the 1000-step time limit is
-`info["truncation"]` (and `info["time_out"]`, for PPO's `bootstrap_on_timeout`).
+Playground state's `data`, so an auto-reset that replaces only `data` and `obs` starts a consistent
+episode. `reward` is the incentive; the 0/1 cost, each cost term and `goal_met` are in `metrics`;
+`done` is termination only and the 1000-step time limit is `info["truncation"]` (and
+`info["time_out"]`, for PPO's `bootstrap_on_timeout`).
+
+`wrap_for_brax_training` replaces Playground's: its auto-reset draws a fresh layout for every
+episode, as Safety Gym does (Playground's default restarts each env from its own first state forever)
+and keeps `info["truncation"]` at 1 on the step that hits the time limit (Playground 0.2's
+`full_reset=True` resets `info` with the episode, so time limits look like terminations).
 """
 
 from __future__ import annotations
@@ -18,8 +23,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from brax.envs.wrappers import training as brax_training
 from mujoco import mjx
-from mujoco_playground import MjxEnv, State, render_array
+from mujoco_playground import MjxEnv, State, render_array, wrapper
 
 from envs_mjx.env import Env
 from envs_mjx.env import State as EnvState
@@ -108,3 +114,50 @@ class PlaygroundEnv(MjxEnv):
         if name in ("env", "__setstate__"):
             raise AttributeError(name)
         return getattr(self.env, name)
+
+
+_RESET_KEY = "FreshLayoutReset_rng"
+
+
+class FreshLayoutReset(wrapper.Wrapper):
+    """Auto-reset of a batch: ended envs restart from a fresh `reset` of the unbatched env.
+
+    Only `data` and `obs` are replaced, so what the wrappers below keep in `info` (Brax's step count,
+    `truncation`, the episode metrics) describes the step that ended the episode. The resets are
+    computed only on steps where some env of the batch ended (`lax.cond`)."""
+
+    def __init__(self, env: Any, batched_reset: Callable[[jax.Array], State]):
+        super().__init__(env)
+        self._batched_reset = batched_reset
+
+    def reset(self, rng: jax.Array) -> State:
+        keys = jax.vmap(jax.random.split)(rng)
+        state = self.env.reset(keys[:, 1])
+        state.info[_RESET_KEY] = keys[:, 0]
+        return state
+
+    def step(self, state: State, action: jax.Array) -> State:
+        if "steps" in state.info:  # Brax's EpisodeWrapper counts from 0 again after an ended episode
+            state.info.update(steps=jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"]))
+        state = self.env.step(state.replace(done=jnp.zeros_like(state.done)), action)
+        keys = jax.vmap(jax.random.split)(state.info[_RESET_KEY])
+
+        def fresh(s: State) -> State:
+            new = self._batched_reset(keys[:, 1])
+
+            def pick(n, o):
+                return jnp.where(jnp.reshape(s.done > 0, s.done.shape + (1,) * (o.ndim - 1)), n, o)
+            return s.replace(data=jax.tree.map(pick, new.data, s.data), obs=pick(new.obs, s.obs))
+
+        state = jax.lax.cond(jnp.any(state.done > 0), fresh, lambda s: s, state)
+        state.info[_RESET_KEY] = keys[:, 0]
+        return state
+
+
+def wrap_for_brax_training(env: MjxEnv, episode_length: int = 1000, action_repeat: int = 1,
+                           randomization_fn: Optional[Callable] = None) -> wrapper.Wrapper:
+    """Brax's vmap and episode wrappers under `FreshLayoutReset`: the `wrap_env_fn` for Brax's trainers."""
+    if randomization_fn is not None:
+        raise ValueError("randomization_fn is not supported: envs_mjx envs do not read Playground's mjx_model")
+    batched = brax_training.VmapWrapper(env)
+    return FreshLayoutReset(brax_training.EpisodeWrapper(batched, episode_length, action_repeat), batched.reset)

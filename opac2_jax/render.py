@@ -42,17 +42,6 @@ def gl_backend() -> str | None:
     return None
 
 
-def _add_disc(scene, pos, radius: float, half_height: float, rgba) -> None:
-    import mujoco
-
-    if scene.ngeom >= scene.maxgeom:
-        return
-    g = scene.geoms[scene.ngeom]
-    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, np.array([radius, half_height, 0.0]),
-                        np.array([pos[0], pos[1], half_height]), np.eye(3).ravel(), np.asarray(rgba, np.float32))
-    scene.ngeom += 1
-
-
 def _label(frame: np.ndarray, text: str) -> np.ndarray:
     from PIL import Image, ImageDraw
 
@@ -97,31 +86,16 @@ def render_gif(run_dir: pathlib.Path, out: pathlib.Path, member: int = 0, stocha
                every: int = 5, size: int = 320) -> dict:
     """Write the GIF; returns the episode's totals."""
     import imageio.v2 as imageio
-    import mujoco
+
+    from envs_mjx.render import FrameRenderer
 
     env, cfg, beta, qpos, mocap, infos, reward, cost = rollout(run_dir, member, stochastic, seed)
-    model = env.mj_model
-    data = mujoco.MjData(model)
-    renderer = mujoco.Renderer(model, size, size)
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.lookat[:] = (0.0, 0.0, 0.0)
-    cam.distance, cam.elevation, cam.azimuth = 7.0, -60.0, 90.0
-    hazard_size = getattr(sys.modules[type(env.task).__module__], "HAZARD_SIZE", 0.2)
+    renderer = FrameRenderer(env, size, size)
     frames = []
     total_r = np.cumsum(reward - beta * cost)
     total_c = np.cumsum(cost)
     for t in range(0, len(reward), every):
-        data.qpos[:] = qpos[t]
-        if model.nmocap:
-            data.mocap_pos[:] = mocap[t]
-        mujoco.mj_forward(model, data)
-        renderer.update_scene(data, cam)
-        for h in np.asarray(infos["hazards"][t]):
-            _add_disc(renderer.scene, h, hazard_size, 0.01, (0.2, 0.2, 1.0, 0.6))
-        if "goal" in infos:
-            _add_disc(renderer.scene, infos["goal"][t], 0.3, 0.15, (0.1, 0.9, 0.1, 0.35))
-        frame = renderer.render()
+        frame = renderer.frame(qpos[t], mocap[t], {k: v[t] for k, v in infos.items() if k in ("hazards", "goal")})
         frames.append(_label(frame, f"{cfg.env} {cfg.algo} t={t:4d}  reward {total_r[t]:6.2f}  cost {total_c[t]:4.0f}"))
     renderer.close()
     out.parent.mkdir(parents=True, exist_ok=True)

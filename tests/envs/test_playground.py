@@ -1,7 +1,7 @@
 """The tasks through MuJoCo Playground's Brax wrapper and Brax's PPO and SAC (the `playground` extra).
 
-The wrapper's bookkeeping (time limits, termination, auto-reset, metrics) is checked on the toy task,
-which compiles in seconds. Brax PPO trains PointGoal2 for one short iteration and reports its cost,
+The wrappers' bookkeeping (time limits, termination, auto-reset, metrics; Playground's and
+envs_mjx.playground's own) is checked on the toy task, which compiles in seconds. Brax PPO trains PointGoal2 for one short iteration and reports its cost,
 and one env of every other robot and task is traced through the wrapper without compiling (tracing
 one costs 20-80 s on a 2-core CPU, so not all nine).
 """
@@ -23,15 +23,16 @@ from brax.training.agents.sac import train as sac  # noqa: E402
 from mujoco_playground import wrapper  # noqa: E402
 
 import envs_mjx  # noqa: E402
+from envs_mjx import playground  # noqa: E402
 from envs_mjx.playground import PlaygroundEnv  # noqa: E402
 from opac2_jax.toy_env import ToyPointGoal  # noqa: E402
 
 NUM_ENVS = 3
 
 
-def _toy_rollout(toy: ToyPointGoal, steps: int, scripted: bool):
+def _toy_rollout(toy: ToyPointGoal, steps: int, scripted: bool, wrap=wrapper.wrap_for_brax_training):
     """`steps` wrapped steps of NUM_ENVS toy envs; returns the stacked states after each step."""
-    env = wrapper.wrap_for_brax_training(PlaygroundEnv(toy), episode_length=toy.episode_length)
+    env = wrap(PlaygroundEnv(toy), episode_length=toy.episode_length)
 
     def body(carry, key):
         state = carry
@@ -58,6 +59,29 @@ def test_time_limit_is_truncation_not_termination():
     inner_steps = np.asarray(states.data.info["steps"])
     np.testing.assert_array_equal(inner_steps, (np.arange(1, 22) % 7)[:, None] * np.ones(NUM_ENVS, int))
     np.testing.assert_array_equal(states.obs[6], first.obs)
+
+
+def test_envs_mjx_wrapper_draws_a_fresh_start_for_every_episode():
+    first, states = _toy_rollout(ToyPointGoal(episode_length=7, terminate_at_goal=False), 21, scripted=False,
+                                 wrap=playground.wrap_for_brax_training)
+    limit = (np.arange(1, 22) % 7 == 0).astype(np.float32)[:, None] * np.ones(NUM_ENVS)
+    np.testing.assert_array_equal(states.info["truncation"], limit)  # 1 exactly at the limit, never zeroed
+    np.testing.assert_array_equal(states.info["time_out"], limit)
+    np.testing.assert_array_equal(states.done, limit)
+    np.testing.assert_array_equal(np.asarray(states.data.info["steps"]), (np.arange(1, 22) % 7)[:, None] * np.ones(NUM_ENVS, int))
+    np.testing.assert_array_equal(np.asarray(states.info["steps"]), np.where(limit > 0, 7, np.arange(1, 22)[:, None] % 7))
+    # the toy's "layout" is its start position: one per episode, different for each episode of each env
+    starts = np.stack([np.asarray(first.data.data["x"]), *(np.asarray(states.data.data["x"][t]) for t in (6, 13))])
+    assert all(len(set(starts[:, i])) == 3 for i in range(NUM_ENVS)), starts
+    assert np.all((starts >= -1.0) & (starts <= -0.6))  # each a fresh reset, inside the start interval
+    np.testing.assert_array_equal(np.asarray(states.obs[6]), np.asarray(jax.vmap(ToyPointGoal()._obs)(starts[1])))
+    summed = np.asarray(states.info["episode_metrics"]["cost_hazards"])  # episode sums start again at 0
+    np.testing.assert_allclose(summed[7], np.asarray(states.metrics["cost_hazards"])[7])
+
+
+def test_envs_mjx_wrapper_refuses_domain_randomization():
+    with pytest.raises(ValueError, match="randomization_fn"):
+        playground.wrap_for_brax_training(PlaygroundEnv(ToyPointGoal()), randomization_fn=lambda m: (m, None))
 
 
 def test_termination_is_done_without_truncation():
@@ -102,7 +126,7 @@ def test_brax_ppo_trains_pointgoal2():
     nets = functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=(8,),
                              value_hidden_layer_sizes=(8,))
     _, params, metrics = ppo.train(
-        env, num_timesteps=40, episode_length=1000, wrap_env_fn=wrapper.wrap_for_brax_training,
+        env, num_timesteps=40, episode_length=1000, wrap_env_fn=playground.wrap_for_brax_training,
         num_envs=4, batch_size=4, num_minibatches=2, unroll_length=5, num_updates_per_batch=1,
         num_evals=1, num_eval_envs=2, network_factory=nets, seed=0)
     for key in ("eval/episode_reward", "eval/episode_cost", "eval/episode_cost_hazards",
