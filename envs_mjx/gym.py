@@ -158,6 +158,11 @@ class _Adapter:
         self.metadata = {"render_modes": ["rgb_array"], "render_fps": round(1 / self.env.robot.control_dt),
                          "autoreset_mode": AutoresetMode.SAME_STEP}
 
+    @property
+    def state(self) -> Any:
+        """The envs_mjx `State` as the last reset or step left it (batched in the vector env), or None."""
+        return self._state
+
     def _key(self) -> jax.Array:
         return jax.device_put(jax.random.PRNGKey(int(self.np_random.integers(2**31))), self.device)
 
