@@ -101,11 +101,13 @@ def _to_jax(actions: Any, shape: tuple[int, ...], device: jax.Device) -> jax.Arr
     """Actions as a float32 JAX array on `device`; ValueError if the shape is not `shape`."""
     if type(actions).__module__.startswith("torch"):
         actions = jax.dlpack.from_dlpack(actions.detach().contiguous())
-    elif not isinstance(actions, jax.Array):
+    if isinstance(actions, jax.Array):
+        actions = actions.astype(jnp.float32)
+    else:
         actions = np.asarray(actions, np.float32)
     if tuple(actions.shape) != shape:
         raise ValueError(f"actions of shape {tuple(actions.shape)}; expected {shape}")
-    return jax.device_put(jnp.asarray(actions, jnp.float32), device)
+    return jax.device_put(actions, device)
 
 
 @functools.lru_cache(maxsize=8)

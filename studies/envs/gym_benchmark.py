@@ -5,7 +5,7 @@ and against Safety-Gymnasium's own vector env.
                                          [--outputs numpy,torch,jax] [--direct scan,loop] [--out g.json]
 
 Random actions, the same for every path. `direct_scan`: jit(vmap(step)) inside lax.scan, `--steps`
-steps per call (`studies.envs.benchmark`'s measure, the upper bound); `direct_loop`: the same
+steps per call (`studies.envs.benchmark`'s measure); `direct_loop`: the same
 jit(vmap(step)) called once per step from Python; `gym_<output>`: `make_vec(...).step(actions)`
 with actions in the output's own type (auto-reset and output conversion included, no reset falls in
 the timed steps at the 1000-step limit). The baseline is Safety-Gymnasium 1.0.0's vector env on the
@@ -51,7 +51,7 @@ def _timed(step_once, sync, steps: int, repeats: int) -> list[float]:
 def _result(num_envs: int, steps: int, compile_s: float, times: list[float]) -> dict:
     dt = float(np.median(times))
     return {"num_envs": num_envs, "compile_s": compile_s, "agent_steps_per_s": num_envs * steps / dt,
-            "ms_per_step": 1e3 * dt / steps, "call_s": times}
+            "ms_per_agent_step": 1e3 * dt / steps, "call_s": times}
 
 
 def bench_direct_loop(env, num_envs: int, acts: list, repeats: int) -> dict:
@@ -116,6 +116,9 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--out", default=None, help="write the JSON here")
     a = p.parse_args(argv)
     outputs = [o for o in a.outputs.split(",") if o]
+    direct = set(a.direct.split(",")) - {"none"}
+    if direct - {"scan", "loop"}:
+        p.error(f"--direct: unknown path(s) {sorted(direct - {'scan', 'loop'})}; valid: scan, loop, none")
     for o in outputs:
         if o not in gym.OUTPUTS:
             p.error(f"--outputs: unknown output {o!r}; valid outputs: {', '.join(gym.OUTPUTS)}")
@@ -134,9 +137,9 @@ def main(argv: list[str] | None = None) -> dict:
     for n in (int(s) for s in a.sizes.split(",")):
         acts = np.random.default_rng(n).uniform(-1, 1, (a.steps, n, env.action_size)).astype(np.float32)
         run = {"num_envs": n}
-        if "scan" in a.direct:
+        if "scan" in direct:
             run["direct_scan"] = bench_mjx(env, n, a.steps, a.repeats)
-        if "loop" in a.direct:
+        if "loop" in direct:
             run["direct_loop"] = bench_direct_loop(env, n, [jax.device_put(x) for x in acts], a.repeats)
         for o in outputs:
             run[f"gym_{o}"] = bench_gym(a.env, n, o, acts, a.repeats, a.max_episode_steps)

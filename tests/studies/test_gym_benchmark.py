@@ -2,7 +2,8 @@
 the Safety-Gymnasium baseline script where its venv exists.
 
 The run uses tests/envs/test_gym.py's vector configuration (8 envs, 5-step episodes), whose programs
-envs_mjx.gym compiles once per process, so in the PointGoal2 group only the direct loop compiles."""
+envs_mjx.gym compiles once per process, and leaves out the direct paths (each a compile of its own;
+the scan is `studies.envs.benchmark`'s), so in the PointGoal2 group it compiles nothing."""
 
 import json
 import pathlib
@@ -21,24 +22,26 @@ SGN_PYTHON = ROOT / ".venv-sgn" / "bin" / "python"
 
 def test_tiny_run_writes_every_path_and_a_skipped_baseline(tmp_path):
     out = tmp_path / "g.json"
-    record = main(["--sizes", "8", "--steps", "3", "--repeats", "1", "--direct", "loop", "--outputs", "numpy,jax",
+    record = main(["--sizes", "8", "--steps", "3", "--repeats", "1", "--direct", "none", "--outputs", "numpy,jax",
                    "--max-episode-steps", "5", "--sgn-venv", str(tmp_path / "absent"), "--out", str(out)])
     data = json.loads(out.read_text())
     assert data == json.loads(json.dumps(record))
     assert data["env"] == "PointGoal2" and data["backend"] == "cpu" and data["command"].endswith(str(out))
     (run,) = data["runs"]
-    assert set(run) == {"num_envs", "direct_loop", "gym_numpy", "gym_jax", "sgn"}
-    for key in ("direct_loop", "gym_numpy", "gym_jax"):
+    assert set(run) == {"num_envs", "gym_numpy", "gym_jax", "sgn"}
+    for key in ("gym_numpy", "gym_jax"):
         r = run[key]
         assert r["num_envs"] == 8 and r["agent_steps_per_s"] > 0 and len(r["call_s"]) == 1, key
         assert r["ratio_vs_sgn"] is None
     assert "no Safety-Gymnasium venv" in run["sgn"]["skipped"]
 
 
-def test_an_unknown_output_is_refused(capsys):
+@pytest.mark.parametrize("argv, message", [(["--outputs", "numpy,pandas"], "valid outputs: numpy, torch, jax"),
+                                           (["--direct", "scan,fast"], "valid: scan, loop, none")])
+def test_unknown_paths_are_refused(capsys, argv, message):
     with pytest.raises(SystemExit) as e:
-        main(["--outputs", "numpy,pandas"])
-    assert e.value.code == 2 and "valid outputs: numpy, torch, jax" in capsys.readouterr().err
+        main(argv)
+    assert e.value.code == 2 and message in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not SGN_PYTHON.exists(), reason="no Safety-Gymnasium venv at .venv-sgn")
