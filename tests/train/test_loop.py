@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -64,3 +67,19 @@ def test_reset_reinitialises_networks_not_alpha_or_buffer():
     # Fresh Adam moments are zero right after the reset (the reset fires after the last update).
     mu = [np.asarray(x) for x in jax.tree.leaves(after.train.opt_state) if np.asarray(x).dtype == np.float32]
     assert all(np.all(m == 0) for m in mu)
+
+
+def test_an_iteration_never_copies_a_replay_buffer():
+    # A lax.cond that returns a buffer makes XLA copy all of it every iteration (gigabytes on a GPU,
+    # most of an iteration's time on a CPU); the buffers must be updated in place.
+    capacity = 1000  # a size no other array of the program has
+    spec = dataclasses.replace(_trainer(0).spec, buffer_size=capacity, reset_every=40)  # the reset's cond too
+    trainer = Trainer(ToyPointGoal(), SAC, SAC.Config(hidden=(16, 16)), spec)
+    hp = jax.tree.map(lambda x: jnp.full((2,), x, jnp.float32), SAC.HParams())
+    state = trainer.init(jax.random.split(jax.random.PRNGKey(0), 2), hp)
+    hlo = trainer.iterations.lower(state, np.int32(0)).compile().as_text()
+    copies = [line for line in hlo.splitlines()
+              if re.search(rf"= f32\[2,{capacity}(,\d+)?\]\S* copy\(", line)]
+    assert copies == [], copies[:3]
+    # and the store does write the buffers: one in-place scatter per field
+    assert len(re.findall(rf"= f32\[2,{capacity}(?:,\d+)?\]\S* (?:fusion|scatter)\(", hlo)) >= 7
