@@ -40,6 +40,17 @@ def test_add_wraps_with_modular_indices():
     assert int(buf.index) == 2 and int(buf.size) == 5
 
 
+def test_add_with_keep_false_leaves_the_buffer_as_it_was():
+    add = jax.jit(buffer_lib.add)
+    buf = add(buffer_lib.init(5, 2, 1), rows(0, 4), True)
+    kept = add(buf, rows(10, 3), jnp.asarray(False))  # a traced flag, as the loop passes it
+    for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(buf)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    written = add(buf, rows(10, 3), jnp.asarray(True))  # the same call taking the rows: 10, 11, 12 go to rows 4, 0, 1
+    assert np.asarray(written.data.incentive).tolist() == [11.0, 12.0, 2.0, 3.0, 10.0]
+    assert int(written.size) == 5 and int(written.index) == 2
+
+
 def test_add_rejects_more_rows_than_capacity():
     with pytest.raises(ValueError):
         buffer_lib.add(buffer_lib.init(3, 2, 1), rows(0, 4))
