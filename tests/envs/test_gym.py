@@ -166,6 +166,10 @@ def test_jax_output_stays_on_the_device():
         env.step(np.zeros((N, 2)))
 
 
+# Lidar and velocity readings have no bound, as in Safety Gym: the checker's hint about infinite
+# Box limits is expected; any other warning of the checker fails the test.
+@pytest.mark.filterwarnings("ignore:.*Box observation space (minimum|maximum) value is:UserWarning")
+@pytest.mark.filterwarnings("error::UserWarning")
 def test_gymnasium_env_checker_passes_the_single_env():
     env = gym.make("SafetyPointGoal2-v0", cost_in_info=True)
     check_env(env, skip_render_check=True)
