@@ -176,6 +176,21 @@ class TrainConfig:
     physics: Annotated[str, within(physics_domains_text, "(default: none; keys and their values: {domain})")] = ""
     """Env physics overrides, 'key=value,key=value' (see envs_mjx.make)."""
 
+    @property
+    def chunk_iterations(self) -> int:
+        """Iterations between two records: --chunk-steps rounded down to whole iterations (at least one)."""
+        return max(1, self.chunk_steps // self.num_envs)
+
+    @property
+    def end_step(self) -> int:
+        """Where the run stops: --total-steps rounded up to whole iterations of --num-envs steps."""
+        return math.ceil(self.total_steps / self.num_envs) * self.num_envs
+
+    @property
+    def val_every(self) -> int:
+        """Every how many iterations one goes to the validation buffer (0: none)."""
+        return int(round(1.0 / self.val_fraction)) if self.val_fraction > 0 else 0
+
     def members_per_seed(self) -> list[dict[str, float]]:
         """The hyperparameter combinations given as lists, in a fixed order."""
         grid = {k: v for k, v in self.hparam_overrides().items()}
@@ -319,8 +334,8 @@ def adjustments(cfg: TrainConfig, step: int = 0) -> list[str]:
     where the run starts (a resume's checkpoint)."""
     default = TrainConfig()
     n = cfg.num_envs
-    window = max(1, cfg.chunk_steps // n) * n  # env steps between two records
-    end = math.ceil(cfg.total_steps / n) * n
+    window = cfg.chunk_iterations * n  # env steps between two records
+    end = cfg.end_step
     notes: list[tuple[tuple[str, ...], str]] = []
     if window != cfg.chunk_steps:
         notes.append((("chunk_steps", "num_envs"), f"--chunk-steps {cfg.chunk_steps} is not a multiple of "
@@ -337,7 +352,7 @@ def adjustments(cfg: TrainConfig, step: int = 0) -> list[str]:
                           f"{window:,}-step chunk: {what} at the end of the chunk that reaches each multiple, "
                           f"the first at {first:,}"))
     if cfg.val_fraction > 0:
-        every = int(round(1.0 / cfg.val_fraction))
+        every = cfg.val_every
         if not math.isclose(1.0 / every, cfg.val_fraction, rel_tol=1e-9):
             notes.append((("val_fraction",), f"--val-fraction {cfg.val_fraction}: one iteration in {every} goes "
                           f"to the validation buffer, a fraction of {1.0 / every:.4g}"))

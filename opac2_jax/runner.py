@@ -81,9 +81,10 @@ def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
 def checked_config(cli: TrainConfig) -> tuple[TrainConfig, dict[str, Any]]:
     """The config a command line runs (the saved one for --resume) and its --physics options, every
     value within its domain; ConfigError before anything is built or written."""
-    cfg_lib.check_domains(cli)  # the command line's own values, before a resume merges them
+    if cli.resume is not None:
+        cfg_lib.check_domains(cli)  # the command line's own values, before the resume merges them
     cfg = resolve_resume(cli) if cli.resume is not None else cli
-    cfg_lib.validate(cfg)
+    cfg_lib.validate(cfg)  # checks the domains of what runs
     return cfg, cfg_lib.physics_options(cfg.physics)
 
 
@@ -210,8 +211,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
 
     window = iters * cfg.num_envs  # env steps per member between two records (--chunk-steps)
     step = int(state.step)
-    # The run stops exactly at --total-steps, rounded up to whole iterations of num_envs steps.
-    end_step = math.ceil(cfg.total_steps / cfg.num_envs) * cfg.num_envs
+    end_step = cfg.end_step  # --total-steps rounded up to whole iterations
     if primary:
         for note in cfg_lib.adjustments(cfg, step):
             print(f"[opac2-jax] {note}", flush=True)

@@ -87,9 +87,8 @@ def loop_spec(cfg: TrainConfig, **overrides: Any) -> LoopSpec:
     round(1 / val_fraction)-th iteration to the validation buffer; `overrides` replace fields."""
     spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
                     val_buffer_size=cfg.val_buffer_size,
-                    val_every=int(round(1.0 / cfg.val_fraction)) if cfg.val_fraction > 0 else 0,
-                    initial_steps=cfg.initial_steps, update_after=cfg.update_after,
-                    chunk_iterations=max(1, cfg.chunk_steps // cfg.num_envs), reset_every=cfg.reset_every)
+                    val_every=cfg.val_every, initial_steps=cfg.initial_steps, update_after=cfg.update_after,
+                    chunk_iterations=cfg.chunk_iterations, reset_every=cfg.reset_every)
     return dataclasses.replace(spec, **overrides)
 
 

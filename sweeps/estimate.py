@@ -332,7 +332,7 @@ def plan(settings: Mapping[str, Any], device: str, engine: str) -> Plan:
     shape = Shape(algo=cfg.algo, env=cfg.env, engine=impl or engine, device=device, num_envs=cfg.num_envs,
                   members=members, utd=cfg.utd, precision=cfg.matmul_precision,
                   variant=variant_of(cfg.variant, cfg.entropy, cfg.num_q), physics=physics)
-    end_step = math.ceil(cfg.total_steps / cfg.num_envs) * cfg.num_envs  # as the runner rounds it
+    end_step = cfg.end_step  # as the runner rounds it
     evaluations = math.ceil(end_step / cfg.eval_every) if cfg.eval_every else 0
     return Plan(shape, end_step, evaluations, members * 2 * cfg.eval_episodes)
 
