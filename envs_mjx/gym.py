@@ -160,6 +160,11 @@ class _Adapter:
         self.metadata = {"render_modes": ["rgb_array"], "render_fps": round(1 / self.env.robot.control_dt),
                          "autoreset_mode": AutoresetMode.SAME_STEP}
 
+    def _spaces(self) -> tuple[gymnasium.spaces.Box, gymnasium.spaces.Box]:
+        """One env's observation (unbounded, as lidar and velocities are) and action ([-1, 1]) spaces."""
+        return (gymnasium.spaces.Box(-np.inf, np.inf, (self.env.observation_size,), np.float32),
+                gymnasium.spaces.Box(-1.0, 1.0, (self.env.action_size,), np.float32))
+
     @property
     def state(self) -> Any:
         """The envs_mjx `State` as the last reset or step left it (batched in the vector env), or None."""
@@ -201,8 +206,7 @@ class SafetyVectorEnv(_Adapter, gymnasium.vector.VectorEnv):
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
         self.num_envs = num_envs
         self._setup(name, num_envs, device, output, cost_in_info, max_episode_steps, render_mode, options)
-        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.env.observation_size,), np.float32)
-        self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.env.action_size,), np.float32)
+        self.single_observation_space, self.single_action_space = self._spaces()
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self._every_env = self._convert(jax.device_put(jnp.ones(num_envs, bool), self.device))
@@ -253,8 +257,7 @@ class SafetyEnv(_Adapter, gymnasium.Env):
                  max_episode_steps: Optional[int] = None, render_mode: Optional[str] = None, **options: Any):
         self._setup(name, None, device, output, cost_in_info, max_episode_steps, render_mode, options)
         del self.metadata["autoreset_mode"]
-        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.env.observation_size,), np.float32)
-        self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.env.action_size,), np.float32)
+        self.observation_space, self.action_space = self._spaces()
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[Any, dict]:
         """A fresh episode; the same seed gives the same layout."""
