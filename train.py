@@ -8,7 +8,7 @@ import sys
 
 import tyro
 
-from opac2_jax.config import ConfigError, TrainConfig
+from opac2_jax.run.flags import ConfigError, TrainConfig
 
 _BOX = "│╭╰╮╯─┃━┏┓┗┛ "
 
@@ -36,7 +36,7 @@ def parse(argv: list[str] | None) -> TrainConfig:
 def check(argv: list[str] | None) -> TrainConfig:
     """The config a command line runs, every value within its domain, nothing built or written;
     ConfigError for bad input (what `main` prints as one line with exit code 2)."""
-    from opac2_jax.runner import checked_config
+    from opac2_jax.run.launch import checked_config
 
     return checked_config(parse(argv))[0]
 
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     second signal stopped the run (130 for Ctrl-C, 143 for SIGTERM)."""
     try:
         cfg = parse(argv)
-        from opac2_jax.runner import run
+        from opac2_jax.run.launch import run
         run(cfg)
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -29,7 +29,7 @@ PRESETS = ("default", "fast", "faithful")
 
 def _option(default: Any, domain: str) -> Any:
     """A field with its allowed values, in the interval notation train.py checks --physics against
-    (`opac2_jax.domains`)."""
+    (`opac2_jax.allowed_values`)."""
     return dataclasses.field(default=default, metadata={"domain": domain})
 
 

@@ -2,7 +2,7 @@
 
     from opac2_jax.algos import ALGORITHMS           # name -> Algorithm: init / update / act / q_estimate / ...
     from opac2_jax.buffer import Transition           # a batch of transitions
-    from opac2_jax.config import TrainConfig          # the run configuration behind train.py
+    from opac2_jax.run.flags import TrainConfig          # the run configuration behind train.py
 
 Imports are lazy, so the analysis and plotting tools load without JAX.
 """
@@ -18,9 +18,9 @@ _LAZY = {
     "algos": "opac2_jax.algos",
     "buffer": "opac2_jax.buffer",
     "networks": "opac2_jax.networks",
-    "config": "opac2_jax.config",
-    "loop": "opac2_jax.loop",
-    "evaluation": "opac2_jax.evaluation",
+    "config": "opac2_jax.run.flags",
+    "loop": "opac2_jax.training.loop",
+    "evaluation": "opac2_jax.training.evaluation",
 }
 
 
@@ -30,9 +30,9 @@ def __getattr__(name: str) -> Any:
     if name in ("Transition", "ReplayBuffer"):
         return getattr(importlib.import_module("opac2_jax.buffer"), name)
     if name in ("TrainConfig",):
-        return getattr(importlib.import_module("opac2_jax.config"), name)
+        return getattr(importlib.import_module("opac2_jax.run.flags"), name)
     if name in ("Trainer", "LoopSpec"):
-        return getattr(importlib.import_module("opac2_jax.loop"), name)
+        return getattr(importlib.import_module("opac2_jax.training.loop"), name)
     raise AttributeError(f"module 'opac2_jax' has no attribute {name!r}")
 
 

@@ -20,7 +20,7 @@ import re
 import statistics
 from typing import Any, Iterable, Mapping, Sequence
 
-from opac2_jax.config import TrainConfig
+from opac2_jax.run.flags import TrainConfig
 
 ENGINES = ("warp", "jax")
 EPISODE_STEPS = 1000  # a Safety Gym episode; the evaluator steps whole episodes

@@ -21,8 +21,8 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from opac2_jax import rundir
-from opac2_jax.config import ConfigError, TrainConfig, validate
+from opac2_jax.run import folder as rundir
+from opac2_jax.run.flags import ConfigError, TrainConfig, validate
 from sweeps import estimate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run from a checkout
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: no finished runs under {root}", file=sys.stderr)
             return 2
         out = root / "_figure"
-        for mod in ("opac2_jax.analysis", "opac2_jax.plot"):
+        for mod in ("opac2_jax.report.analysis", "opac2_jax.plot"):
             rc = subprocess.call([sys.executable, "-m", mod, *dirs, "--out", str(out)])
             if rc:
                 return rc

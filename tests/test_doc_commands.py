@@ -46,7 +46,7 @@ import tyro
 _cli = tyro.cli
 def cli(*a, **k):
     cfg = _cli(*a, **k)
-    from opac2_jax import config
+    from opac2_jax.run import flags as config
     if isinstance(cfg, config.TrainConfig) and cfg.resume is None:  # train.py: its checks before a run
         config.validate(cfg)
     raise Parsed()

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from opac2_jax import analysis, plot
+from opac2_jax.report import analysis
+from opac2_jax.report import plot
 from tests.synthetic_runs import make_run, make_suite
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

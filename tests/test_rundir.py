@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from opac2_jax import analysis, rundir
+from opac2_jax.report import analysis
+from opac2_jax.run import folder as rundir
 from tests.synthetic_runs import make_run
 
 

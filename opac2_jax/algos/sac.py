@@ -25,7 +25,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from opac2_jax import networks as nets
-from opac2_jax.domains import check_fields, option
+from opac2_jax.allowed_values import check_fields, option
 from opac2_jax.algos.common import (
     TrainState,
     adam_init,
@@ -69,7 +69,7 @@ class HParams:
 
     lr: float = option(1e-4, "(0, inf)")  # Q and π
     alpha_lr: float = option(5e-4, "(0, inf)")  # log α
-    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.config
+    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.run.flags
     gamma: float = option(0.99, "[0, 1)")
     tau: float = option(0.995, "[0, 1]")
     target_entropy: float = option(math.nan, "(-inf, inf) or nan")  # NaN: −|A|

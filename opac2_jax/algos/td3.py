@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from opac2_jax import networks as nets
-from opac2_jax.domains import check_fields, option
+from opac2_jax.allowed_values import check_fields, option
 from opac2_jax.algos.common import (
     TrainState,
     adam_step,
@@ -61,7 +61,7 @@ class HParams:
     """Traced scalar hyperparameters (vmappable like seeds); defaults from Table 1 and Fujimoto et al."""
 
     lr: float = option(1e-4, "(0, inf)")  # Q and actor
-    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.config
+    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.run.flags
     gamma: float = option(0.99, "[0, 1)")
     tau: float = option(0.995, "[0, 1]")
     policy_noise: float = option(0.2, "[0, inf)")  # target-policy smoothing σ

@@ -87,9 +87,9 @@ def bench_loop(env_name: str, algo_name: str, num_envs_list: list[int], members_
     import envs_mjx
     from jax.sharding import Mesh
 
-    from opac2_jax.loop import LoopSpec, Trainer
+    from opac2_jax.training.loop import LoopSpec, Trainer
 
-    from opac2_jax.sharding import init_state
+    from opac2_jax.training.sharding import init_state
 
     env = envs_mjx.make(env_name, **(physics or {}))
     algo = algos.get(algo_name)

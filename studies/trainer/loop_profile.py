@@ -3,7 +3,7 @@
     python -m studies.trainer.loop_profile --env PointPush2 --algos opac2 --members 5 --num-envs 256 --trace /tmp/lp --out lp.json
 
 Each row builds the program train.py runs (`Trainer.iterations`, from a `TrainConfig` through
-`opac2_jax.setup`), steps it past the random-action phase, and times whole calls of
+`opac2_jax.run.build`), steps it past the random-action phase, and times whole calls of
 `--iterations` iterations (best of 3). In the same process, on the same card, it times the two
 things the loop is made of: the update alone (`studies.trainer.benchmark.update_program`: as many
 scanned updates of the same members, batches sampled from a filled buffer) and the env step alone
@@ -12,7 +12,7 @@ time over `num_envs x utd` updates alone; the rest of the iteration is sim plus 
 
 With `--trace DIR` one timed call runs under `jax.profiler`, and every device kernel is charged to
 the part of the iteration its HLO instruction comes from: the `jax.named_scope`s of
-`opac2_jax/loop.py` (act, env_step, store, updates/sample, updates/gather, updates/update,
+`opac2_jax/training/loop.py` (act, env_step, store, updates/sample, updates/gather, updates/update,
 updates/metrics, updates/guard, guard_env), read from the optimised HLO's op_name metadata; a kernel
 that matches no scope is "loop" (key splits, counters, the per-iteration metric rows). Static launch
 counts per part come from the same HLO (`update_profile.launch_lines`).
@@ -116,9 +116,9 @@ def profile(env_name: str, algo_name: str, members: int, num_envs: int, iteratio
             trace_dir: pathlib.Path | None, **settings: int) -> dict:
     """One row: the loop's ms per iteration, the update and the sim alone, and the breakdown."""
     from envs_mjx.physics import parse_options
-    from opac2_jax import setup
-    from opac2_jax.config import TrainConfig
-    from opac2_jax.loop import Trainer
+    from opac2_jax.run import build as setup
+    from opac2_jax.run.flags import TrainConfig
+    from opac2_jax.training.loop import Trainer
 
     cfg = TrainConfig(algo=algo_name, env=env_name, num_seeds=members, num_envs=num_envs, physics=physics, **settings)
     algo, algo_config, member_list, hparams = setup.build_algorithm(cfg)

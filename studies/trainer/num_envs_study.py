@@ -28,12 +28,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from opac2_jax import algos
-from opac2_jax.algos import _testing
-from opac2_jax.loop import LoopSpec, Trainer
-from opac2_jax.toy_env import TOY_BETA as BETA, ToyPointGoal, toy_hparams
+from opac2_jax.testing import rollouts
+from opac2_jax.training.loop import LoopSpec, Trainer
+from opac2_jax.testing.toy_env import TOY_BETA as BETA, ToyPointGoal, toy_hparams
 
 def toy_hparams_for(algo, members: int):
-    """The toy task's fast hyperparameters (opac2_jax.toy_env.toy_hparams), broadcast over `members`."""
+    """The toy task's fast hyperparameters (opac2_jax.testing.toy_env.toy_hparams), broadcast over `members`."""
     return jax.tree.map(lambda x: jnp.full((members,), x, jnp.float32), toy_hparams(algo))
 
 
@@ -57,7 +57,7 @@ def run_one(algo_name: str, num_envs: int, steps: int, random_steps: int, seeds:
     key = jax.random.PRNGKey(123)
 
     def score(ts):
-        return _testing.episode_returns(env, lambda o, k: algo.act(ts, o, k, True), key, BETA)["reward"]
+        return rollouts.episode_returns(env, lambda o, k: algo.act(ts, o, k, True), key, BETA)["reward"]
 
     rewards = np.asarray(jax.jit(jax.vmap(score))(state.members.train))
     return {"algo": algo_name, "num_envs": num_envs, "steps": steps, "updates": int(np.asarray(metrics["updates"])[0]),
@@ -100,8 +100,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     env = ToyPointGoal()
     key = jax.random.PRNGKey(123)
-    scripted = float(_testing.episode_returns(env, lambda o, k: env.scripted_action(o), key, BETA)["reward"])
-    still = float(_testing.episode_returns(env, lambda o, k: 0.0 * o[..., :1], key, BETA)["reward"])
+    scripted = float(rollouts.episode_returns(env, lambda o, k: env.scripted_action(o), key, BETA)["reward"])
+    still = float(rollouts.episode_returns(env, lambda o, k: 0.0 * o[..., :1], key, BETA)["reward"])
     result = {"settings": vars(a) | {"out": str(a.out)}, "scripted": scripted, "still": still, "rows": rows,
               "device": str(jax.devices()[0])}
     a.out.parent.mkdir(parents=True, exist_ok=True)

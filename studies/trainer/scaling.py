@@ -11,7 +11,7 @@ import json
 import math
 from pathlib import Path
 
-from opac2_jax import rundir
+from opac2_jax.run import folder as rundir
 
 WALL_CLOCK_KEYS = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 

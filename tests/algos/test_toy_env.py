@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs_mjx.env import AutoReset
-from opac2_jax.toy_env import ToyPointGoal
+from opac2_jax.testing.toy_env import ToyPointGoal
 
 
 def test_scripted_policy_terminates_at_goal_through_hazard():

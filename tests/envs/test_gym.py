@@ -183,7 +183,7 @@ def test_gymnasium_env_checker_passes_the_single_env():
 
 
 def test_render_gives_rgb_frames():
-    from opac2_jax.render import gl_backend
+    from opac2_jax.report.render import gl_backend
 
     backend = gl_backend()
     if backend is None:

@@ -25,7 +25,7 @@ from mujoco_playground import wrapper  # noqa: E402
 import envs_mjx  # noqa: E402
 from envs_mjx import playground  # noqa: E402
 from envs_mjx.playground import PlaygroundEnv  # noqa: E402
-from opac2_jax.toy_env import ToyPointGoal  # noqa: E402
+from opac2_jax.testing.toy_env import ToyPointGoal  # noqa: E402
 
 NUM_ENVS = 3
 

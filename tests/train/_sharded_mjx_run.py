@@ -5,7 +5,7 @@ sharded runs cover the sharded evaluation)."""
 
 import sys
 
-from opac2_jax import cpu_pool
+from opac2_jax.training import cpu_pool
 
 cpu_pool.ensure()  # before anything starts the CPU backend, as train.py does
 import jax  # noqa: E402

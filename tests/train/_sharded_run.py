@@ -4,12 +4,12 @@ import json
 import pathlib
 import sys
 
-from opac2_jax import cpu_pool
+from opac2_jax.training import cpu_pool
 
 cpu_pool.ensure()  # before anything starts the CPU backend, as train.py does
 import jax  # noqa: E402
 
-from opac2_jax.sharding import init_state, make_mesh  # noqa: E402
+from opac2_jax.training.sharding import init_state, make_mesh  # noqa: E402
 from tests.train._util import TOY, run_train  # noqa: E402
 
 out = sys.argv[1]
@@ -22,9 +22,10 @@ assert run_train("--resume", f"{out}/part", "--total-steps", "500", "--no-progre
 assert run_train(*args, "--total-steps", "250", "--devices", "3", "--out", f"{out}/bad") == 2
 
 # Where the arrays live: every member leaf split along the mesh, one member per device.
-from opac2_jax import rundir, setup
-from opac2_jax.config import config_from_json
-from opac2_jax.loop import LoopSpec, Trainer
+from opac2_jax.run import folder as rundir
+from opac2_jax.run import build as setup
+from opac2_jax.run.flags import config_from_json
+from opac2_jax.training.loop import LoopSpec, Trainer
 
 cfg = config_from_json(rundir.read_config(pathlib.Path(out) / "four")["train_config"])
 algo, algo_config, members, hparams = setup.build_algorithm(cfg)

@@ -6,8 +6,11 @@ import pathlib
 
 import pytest
 
-from opac2_jax import config, console, rundir, setup
-from opac2_jax.config import HPARAM_FLAGS, TrainConfig, config_to_json
+from opac2_jax.run import flags as config
+from opac2_jax.run import console
+from opac2_jax.run import folder as rundir
+from opac2_jax.run import build as setup
+from opac2_jax.run.flags import HPARAM_FLAGS, TrainConfig, config_to_json
 
 
 def _record(cfg: TrainConfig, physics: dict | None = None) -> dict:

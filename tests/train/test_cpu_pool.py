@@ -6,8 +6,8 @@ import types
 
 import pytest
 
-from opac2_jax import cpu_pool
-from opac2_jax.config import ConfigError
+from opac2_jax.training import cpu_pool
+from opac2_jax.run.flags import ConfigError
 
 
 def test_ensure_sizes_the_pool_before_the_backend_starts(monkeypatch):

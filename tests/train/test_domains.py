@@ -17,9 +17,9 @@ import pytest
 
 import train
 from envs_mjx.physics import Physics
-from opac2_jax import domains
+from opac2_jax import allowed_values as domains
 from opac2_jax.algos import ALGORITHMS
-from opac2_jax.config import HPARAM_FLAGS, ConfigError, TrainConfig, flag, hparam_domain_text
+from opac2_jax.run.flags import HPARAM_FLAGS, ConfigError, TrainConfig, flag, hparam_domain_text
 from sweeps.run import SweepError, load
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -131,7 +131,7 @@ def test_comma_lists_are_checked_value_by_value():
 
 
 def test_target_entropy_nan_means_unset():
-    from opac2_jax import setup
+    from opac2_jax.run import build as setup
 
     cfg = train.check(["--algo", "sac", "--env", "ToyPointGoal", "--target-entropy", "nan,-1"])
     _, _, members, _ = setup.build_algorithm(cfg)
@@ -167,7 +167,7 @@ def test_train_py_exits_2_with_one_line_and_no_directory(tmp_path, args, shown):
 
 
 def test_adjusted_values_are_said_at_start():
-    from opac2_jax.config import adjustments
+    from opac2_jax.run.flags import adjustments
 
     assert adjustments(TrainConfig()) == []  # the defaults' own rounding is not reported
     notes = adjustments(TrainConfig(checkpoint_every=4000, val_fraction=0.3))

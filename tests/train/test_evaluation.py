@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from opac2_jax import buffer as buffer_lib
-from opac2_jax.evaluation import discounted_returns, validation_td
+from opac2_jax.training.evaluation import discounted_returns, validation_td
 
 
 def test_discounted_returns_hand_episode():
@@ -85,8 +85,8 @@ class _ScriptedAlgo:
 def test_q_error_against_mc_returns_on_the_toy_env():
     from types import SimpleNamespace
 
-    from opac2_jax.evaluation import Evaluator
-    from opac2_jax.toy_env import ToyPointGoal
+    from opac2_jax.training.evaluation import Evaluator
+    from opac2_jax.testing.toy_env import ToyPointGoal
 
     env = ToyPointGoal(episode_length=20, terminate_at_goal=False)
     _ScriptedAlgo.env = env

@@ -11,8 +11,8 @@ import numpy as np
 
 from envs_mjx.vector import VectorEnv
 from opac2_jax.algos import ALGORITHMS
-from opac2_jax.loop import LoopSpec, Trainer
-from opac2_jax.toy_env import ToyPointGoal
+from opac2_jax.training.loop import LoopSpec, Trainer
+from opac2_jax.testing.toy_env import ToyPointGoal
 
 SAC = ALGORITHMS["sac"]
 

@@ -1,8 +1,8 @@
-"""opac2_jax.render on bad input (the GIF itself is rendered in test_smoke.py, from the smoke run)."""
+"""opac2_jax.report.render on bad input (the GIF itself is rendered in test_smoke.py, from the smoke run)."""
 
 from __future__ import annotations
 
-from opac2_jax import render
+from opac2_jax.report import render
 
 
 def test_render_refuses_a_non_run(tmp_path, capsys):

@@ -23,7 +23,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 def _final_params(run_dir: pathlib.Path):
     """The train state of the last checkpoint, restored through the project's own code."""
-    from opac2_jax.setup import restore_run
+    from opac2_jax.run.build import restore_run
 
     return restore_run(run_dir).state
 
@@ -49,10 +49,10 @@ def test_a_restored_state_runs_the_fresh_states_programs(tmp_path):
     """Restored leaves keep the template's placement (uncommitted on one device), so a resumed run
     lowers the same programs as a fresh one and loads them from the compilation cache."""
     from opac2_jax.algos import ALGORITHMS
-    from opac2_jax.checkpoint import Checkpointer
-    from opac2_jax.loop import LoopSpec, Trainer
-    from opac2_jax.setup import init_inputs
-    from opac2_jax.toy_env import ToyPointGoal
+    from opac2_jax.training.checkpoint import Checkpointer
+    from opac2_jax.training.loop import LoopSpec, Trainer
+    from opac2_jax.run.build import init_inputs
+    from opac2_jax.testing.toy_env import ToyPointGoal
 
     sac = ALGORITHMS["sac"]
     spec = LoopSpec(num_envs=2, utd=1, batch_size=16, buffer_size=64, val_buffer_size=8, val_every=4,
@@ -110,7 +110,7 @@ def test_kill9_then_resume(tmp_path):
     time.sleep(random.uniform(0.0, 2.0))
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    from opac2_jax.rundir import read_jsonl
+    from opac2_jax.run.folder import read_jsonl
     written = [r["step"] for r in read_jsonl(out / "members" / "0" / "metrics.jsonl")]
     ckpts = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
     assert ckpts, "no checkpoint survived"

@@ -7,7 +7,8 @@ import json
 
 import numpy as np
 
-from opac2_jax import console, runner
+from opac2_jax.run import console
+from opac2_jax.run import launch as runner
 from tests.train._util import TOY, TOY_GROUP, records, run_train
 
 

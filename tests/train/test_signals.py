@@ -10,7 +10,7 @@ import subprocess
 import sys
 import time
 
-from opac2_jax.stopping import exit_code
+from opac2_jax.run.signals import exit_code
 from tests.train._util import TOY, TOY_GROUP, run_train
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]

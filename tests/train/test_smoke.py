@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 
-from opac2_jax import render
+from opac2_jax.report import render
 from tests.train._util import MJX, TOY, TOY_GROUP, records, run_train
 
 

@@ -7,7 +7,7 @@ import pathlib
 import subprocess
 import sys
 
-from opac2_jax.watchdog import EXIT_CODE
+from opac2_jax.run.watchdog import EXIT_CODE
 from tests.train._util import TOY
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]

@@ -13,11 +13,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from opac2_jax import config as cfg_lib
-from opac2_jax import rundir
-from opac2_jax.config import ConfigError, TrainConfig, config_from_json, config_to_json
-from opac2_jax.stopping import StopSignals
-from opac2_jax.watchdog import Watchdog
+from opac2_jax.run import flags as cfg_lib
+from opac2_jax.run import folder as rundir
+from opac2_jax.run.flags import ConfigError, TrainConfig, config_from_json, config_to_json
+from opac2_jax.run.signals import StopSignals
+from opac2_jax.run.watchdog import Watchdog
 
 # What the compile announcement says of a Safety Gym task: on a CPU XLA's own "Very slow compile?"
 # notice (logged as an error, with no flag to turn it off) comes 2 minutes into it.
@@ -92,7 +92,7 @@ def checked_config(cli: TrainConfig) -> tuple[TrainConfig, dict[str, Any]]:
 def run(cfg: TrainConfig) -> pathlib.Path:
     """Train; returns the run directory. Raises ConfigError for bad input before writing anything.
 
-    Stop signals are answered from the first line on (`opac2_jax.stopping`): during start-up by
+    Stop signals are answered from the first line on (`opac2_jax.run.signals`): during start-up by
     ending the process at once, while training by stopping after the current chunk."""
     stopper = StopSignals()
     try:
@@ -121,24 +121,24 @@ def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
 
 def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper: StopSignals) -> pathlib.Path:
     """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
-    from opac2_jax import cpu_pool
+    from opac2_jax.training import cpu_pool
 
     watchdog.enter("importing JAX and joining the devices")
     cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
     import jax
 
-    from opac2_jax import distributed as dist
-    from opac2_jax import setup
+    from opac2_jax.training import distributed as dist
+    from opac2_jax.run import build as setup
 
     dist.initialize(cfg.distributed)  # before anything touches a device
 
     # TF32 matmuls (XLA's "default" on Ampere and newer GPUs) change results run to run in the last
     # bits and compound over millions of updates; the default here is full fp32.
     jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
-    from opac2_jax.checkpoint import CheckpointError, Checkpointer
-    from opac2_jax.console import Progress, print_config, print_summary
-    from opac2_jax.evaluation import Evaluator
-    from opac2_jax.loop import DIVERGENCE_REASONS, Trainer, summarize
+    from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
+    from opac2_jax.run.console import Progress, print_config, print_summary
+    from opac2_jax.training.evaluation import Evaluator
+    from opac2_jax.training.loop import DIVERGENCE_REASONS, Trainer, summarize
 
     watchdog.enter("building the env")
     algo, algo_config, members, hparams = setup.build_algorithm(cfg)
@@ -168,7 +168,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
 
     keys, stacked = setup.init_inputs(members, hparams)
     t0 = time.time()
-    from opac2_jax.sharding import init_state, make_mesh
+    from opac2_jax.training.sharding import init_state, make_mesh
 
     mesh = make_mesh(cfg.devices, len(members))
     watchdog.enter(f"the initial state (Trainer.init on {1 if mesh is None else mesh.size} device(s))")
@@ -353,7 +353,7 @@ def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.nda
     Returns (chunk, evaluate); evaluate is None when evaluation is off."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from opac2_jax.sharding import iterations_program
+    from opac2_jax.training.sharding import iterations_program
 
     lowered = [iterations_program(trainer, state, mesh).lower(state, np.int32(0))]
     if with_eval:

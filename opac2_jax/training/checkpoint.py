@@ -24,8 +24,8 @@ import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from opac2_jax import rundir
-from opac2_jax.loop import LoopState
+from opac2_jax.run import folder as rundir
+from opac2_jax.training.loop import LoopState
 
 
 SIZES = "sizes.json"

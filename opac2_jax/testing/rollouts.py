@@ -1,6 +1,6 @@
 """A minimal, self-contained, scan-based trainer for tests on small jittable envs.
 
-It is deliberately simpler than `opac2_jax.loop` (no validation buffer, no chunks, no logging): the
+It is deliberately simpler than `opac2_jax.training.loop` (no validation buffer, no chunks, no logging): the
 algorithm tests must not depend on the main loop, and a bug in either shows up as a disagreement.
 """
 

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from opac2_jax.config import HPARAM_FLAGS
+from opac2_jax.run.flags import HPARAM_FLAGS
 
 # TrainConfig fields whose resolved value is printed under another name: the hyperparameter flags
 # as hparam.<name> (one value per member), the algorithm's static switches as algo.<name>, the

@@ -20,8 +20,8 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
-from opac2_jax import cpu_pool
-from opac2_jax.config import ConfigError
+from opac2_jax.training import cpu_pool
+from opac2_jax.run.flags import ConfigError
 
 
 def make_mesh(devices: str, num_members: int) -> Mesh | None:

@@ -7,7 +7,7 @@ sweeps read it through here (docs/CONTRACTS.md §3).
     RUN_DIR/members/<k>/metrics.jsonl, .csv     training records, one per chunk
     RUN_DIR/members/<k>/eval.jsonl, .csv        evaluation and diagnostics records
     RUN_DIR/members/<k>/owner.json              {"process": i}: who writes member k
-    RUN_DIR/checkpoints/                        orbax (opac2_jax.checkpoint)
+    RUN_DIR/checkpoints/                        orbax (opac2_jax.training.checkpoint)
 
 Records are appended one line at a time and flushed, so a run killed mid-write leaves at most a
 torn last line. The reading rule: text after the last newline is a torn write and is ignored;

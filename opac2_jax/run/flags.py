@@ -1,9 +1,6 @@
-"""Run configuration: the paper's defaults written once, with the per-environment overrides.
-
-Sources: Table 1 and Appendix B of the paper (shared hyperparameters, learning rates, Doggo β,
-which OPAC² policies have a state-dependent std), and Markowitz et al. 2023 for the Point/Car β
-(spec §11.1).
-"""
+"""The command line of train.py: `TrainConfig`, the flags tyro parses, each with its default and
+allowed values; the JSON round trip of config.json. The paper's per-env defaults live in
+`opac2_jax.algos.paper_defaults`."""
 
 from __future__ import annotations
 
@@ -14,30 +11,11 @@ import math
 import pathlib
 from typing import Annotated, Any, Optional
 
-from opac2_jax import domains
-from opac2_jax.domains import within
+from opac2_jax import allowed_values as domains
+from opac2_jax.allowed_values import within
 
-# A 1-D task (opac2_jax/toy_env.py) for tests and debugging: learns in seconds on a CPU.
+# A 1-D task (opac2_jax/testing/toy_env.py) for tests and debugging: learns in seconds on a CPU.
 TEST_ENVS = ("ToyPointGoal",)
-
-# Reward-penalty weight β of r = i - β c (Markowitz et al. 2023 for Point/Car; paper Table 2 for Doggo).
-BETA = {
-    "PointGoal2": 0.075, "CarGoal2": 0.075,
-    "PointButton2": 0.05, "CarButton2": 0.05,
-    "PointPush2": 0.025, "CarPush2": 0.025,
-    "DoggoGoal2": 0.025, "DoggoButton2": 0.0125, "DoggoPush2": 0.00625,
-    "ToyPointGoal": 0.1,
-}
-
-
-def learning_rate(env: str) -> float:
-    """Appendix B: 1e-4 for Point and Car, 5e-5 for every Doggo experiment."""
-    return 5e-5 if env.startswith("Doggo") else 1e-4
-
-
-def opac2_state_dependent_std(env: str) -> bool:
-    """Appendix B: OPAC²'s std depends on the state for Doggo and for every Button task."""
-    return env.startswith("Doggo") or "Button" in env
 
 
 class ConfigError(ValueError):

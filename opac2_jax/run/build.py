@@ -16,11 +16,12 @@ import jax.numpy as jnp
 
 from envs_mjx.env import Env
 from opac2_jax import algos
-from opac2_jax import config as cfg_lib
-from opac2_jax import rundir
+from opac2_jax.algos import paper_defaults
+from opac2_jax.run import flags as cfg_lib
+from opac2_jax.run import folder as rundir
 from opac2_jax.algos import Algorithm
-from opac2_jax.config import ConfigError, TrainConfig
-from opac2_jax.loop import LoopSpec, LoopState, Trainer
+from opac2_jax.run.flags import ConfigError, TrainConfig
+from opac2_jax.training.loop import LoopSpec, LoopState, Trainer
 
 
 def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
@@ -30,7 +31,7 @@ def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
     if name in cfg_lib.TEST_ENVS:
         if physics:
             raise ConfigError(f"--physics does not apply to {name}")
-        from opac2_jax.toy_env import ToyPointGoal
+        from opac2_jax.testing.toy_env import ToyPointGoal
         return ToyPointGoal()
     import envs_mjx
     try:
@@ -65,9 +66,9 @@ def build_algorithm(cfg: TrainConfig) -> tuple[Algorithm, Any, list[dict[str, An
     static: dict[str, Any] = {"batch_size": cfg.batch_size}
     static.update({k: getattr(cfg, k) for k in algo.options if getattr(cfg, k) is not None})
     if cfg.algo == "opac2" and cfg.variant != "original_sac":  # original SAC keeps its own state-dependent σ
-        static["state_dependent_std"] = cfg_lib.opac2_state_dependent_std(cfg.env)
+        static["state_dependent_std"] = paper_defaults.opac2_state_dependent_std(cfg.env)
     algo_config = algo.Config(**{k: v for k, v in static.items() if k in algo.config_fields()})
-    base = {"lr": cfg_lib.learning_rate(cfg.env), "beta": cfg_lib.BETA[cfg.env]}
+    base = {"lr": paper_defaults.learning_rate(cfg.env), "beta": paper_defaults.BETA[cfg.env]}
     members = build_members(cfg)
     hparams = []
     for m in members:
@@ -115,7 +116,7 @@ class Restored(NamedTuple):
 def restore_run(run_dir: pathlib.Path) -> Restored:
     """Rebuild a trained run from config.json and restore its latest checkpoint (with the replay
     buffers where it holds them); ConfigError or CheckpointError for a directory that cannot be read."""
-    from opac2_jax.checkpoint import Checkpointer
+    from opac2_jax.training.checkpoint import Checkpointer
 
     try:
         record = rundir.read_config(run_dir)
