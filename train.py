@@ -5,9 +5,11 @@ from __future__ import annotations
 import contextlib
 import io
 import sys
+import traceback
 
 import tyro
 
+from opac2_jax.run import write_failure
 from opac2_jax.run.flags import ConfigError, TrainConfig
 
 _BOX = "│╭╰╮╯─┃━┏┓┗┛ "
@@ -42,9 +44,11 @@ def check(argv: list[str] | None) -> TrainConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Exit codes: 0 done or stopped by a signal after checkpointing, 2 bad input, 3 a member
-    diverged, 4 no first chunk in time (watchdog), 128 + N a signal N ended the start-up or a
-    second signal stopped the run (130 for Ctrl-C, 143 for SIGTERM)."""
+    """Exit codes: 0 done or stopped by a signal after checkpointing, 2 bad input (a run folder
+    another run writes included), 3 a member diverged, 4 no first chunk in time (watchdog), 5 a
+    write into the run folder failed (a full disk, a read-only or vanished folder; the last complete
+    checkpoint stays resumable; OPAC2_JAX_DEBUG=1 adds the traceback), 128 + N a signal N ended
+    the start-up or a second signal stopped the run (130 for Ctrl-C, 143 for SIGTERM)."""
     try:
         cfg = parse(argv)
         from opac2_jax.run.launch import run
@@ -55,6 +59,11 @@ def main(argv: list[str] | None = None) -> int:
     except FloatingPointError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 3
+    except write_failure.WriteFailed as exc:
+        if write_failure.debug():
+            traceback.print_exc()
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return write_failure.EXIT_CODE
     return 0
 
 

@@ -8,16 +8,21 @@ sweeps read it through here (docs/CONTRACTS.md §3).
     RUN_DIR/members/<k>/eval.jsonl, .csv        evaluation and diagnostics records
     RUN_DIR/members/<k>/owner.json              {"process": i}: who writes member k
     RUN_DIR/checkpoints/                        orbax (opac2_jax.training.checkpoint)
+    RUN_DIR/writer.lock                         the writing process's lock and owner record
+                                                (opac2_jax.run.lock); readers ignore it
 
 Records are appended one line at a time and flushed, so a run killed mid-write leaves at most a
 torn last line. The reading rule: text after the last newline is a torn write and is ignored;
 every line before it must be a JSON object, else `RunDirError` (blank lines are skipped). Whole
 files are replaced atomically (written beside the target, then renamed over it), so a reader
-never sees half of one. This module needs neither JAX nor MuJoCo.
+never sees half of one. A write that fails (a full disk, a read-only or vanished folder) raises
+`WriteFailed` and leaves no part of itself: an append is cut back, a replacement's temporary file
+removed. This module needs neither JAX nor MuJoCo.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -25,7 +30,10 @@ import json
 import math
 import os
 import pathlib
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Optional
+
+from opac2_jax.run.lock import is_lock_file
+from opac2_jax.run.write_failure import WriteFailed
 
 CONFIG = "config.json"
 TIMING = "timing.json"
@@ -58,12 +66,38 @@ def is_run_dir(path: pathlib.Path) -> bool:
     return (path / CONFIG).is_file()
 
 
+def contents(run_dir: pathlib.Path) -> list[pathlib.Path]:
+    """What a run directory holds besides the writers' lock files ([] where it does not exist)."""
+    if not run_dir.is_dir():
+        return []
+    return [child for child in run_dir.iterdir() if not is_lock_file(child.name)]
+
+
+def complete_checkpoints(run_dir: pathlib.Path) -> list[pathlib.Path]:
+    """The finished checkpoint steps of a run, oldest first (orbax renames a step's temporary
+    directory to the bare step number only when it is complete)."""
+    directory = checkpoints_dir(run_dir)
+    if not directory.is_dir():
+        return []
+    return sorted((p for p in directory.iterdir() if p.name.isdigit() and p.is_dir()), key=lambda p: int(p.name))
+
+
+def last_checkpoint(run_dir: pathlib.Path) -> Optional[pathlib.Path]:
+    steps = complete_checkpoints(run_dir)
+    return steps[-1] if steps else None
+
+
 # ---------------------------------------------------------------------------------- writing
 def atomic_write(path: pathlib.Path, text: str) -> None:
     """Replace `path` by `text` in one rename, so no reader or crash sees a partial file."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except OSError:
+        with contextlib.suppress(OSError):  # a read-only or vanished folder holds no tmp to remove
+            tmp.unlink(missing_ok=True)
+        raise
 
 
 def write_json(path: pathlib.Path, obj: Any) -> None:
@@ -112,13 +146,22 @@ def config_record(train_config: Mapping[str, Any], physics: Mapping[str, Any], a
     }
 
 
-def write_config(run_dir: pathlib.Path, record: Mapping[str, Any]) -> None:
-    write_json(run_dir / CONFIG, record)
+def _written(what: str, path: pathlib.Path, step: Optional[int], write: Any, *args: Any) -> None:
+    """`write(*args)`, an OSError of it as WriteFailed."""
+    try:
+        write(*args)
+    except OSError as exc:
+        raise WriteFailed(what, path, exc, step) from exc
+
+
+def write_config(run_dir: pathlib.Path, record: Mapping[str, Any], step: Optional[int] = None) -> None:
+    _written(CONFIG, run_dir / CONFIG, step, write_json, run_dir / CONFIG, record)
 
 
 def write_timing(run_dir: pathlib.Path, timing: Mapping[str, Any], process: int = 0) -> None:
     """timing.json for process 0, timing.process<i>.json for the others."""
-    write_json(run_dir / (TIMING if process == 0 else f"timing.process{process}.json"), timing)
+    path = run_dir / (TIMING if process == 0 else f"timing.process{process}.json")
+    _written(path.name, path, timing.get("steps"), write_json, path, timing)
 
 
 # ---------------------------------------------------------------------------------- reading
@@ -218,6 +261,24 @@ def _append(path: pathlib.Path, text: str) -> None:
         os.fsync(f.fileno())
 
 
+def _size(path: pathlib.Path) -> Optional[int]:
+    try:
+        return path.stat().st_size
+    except FileNotFoundError:
+        return None
+
+
+def _cut_back(path: pathlib.Path, size: Optional[int]) -> None:
+    """Undo a failed append: the file as it was (cutting needs no space), or gone if it was new."""
+    try:
+        if size is None:
+            path.unlink(missing_ok=True)
+        else:
+            os.truncate(path, size)
+    except OSError:
+        pass  # a read-only or vanished folder: nothing was appended either
+
+
 class RecordFile:
     """A JSONL file and its CSV twin. The CSV columns are fixed by the first record written."""
 
@@ -231,21 +292,31 @@ class RecordFile:
             self._columns = header.split(",") if header else None
 
     def append(self, record: Mapping[str, Any]) -> None:
-        """Write one record to both files and flush, so a crash loses at most this line."""
+        """Write one record to both files and flush, so a crash loses at most this line; a write
+        that fails takes the record out of both files again (WriteFailed)."""
         row = {k: _clean(v) if k != "step" else int(v) for k, v in record.items()}
-        _append(self.jsonl, json.dumps(row) + "\n")
         new_file = self._columns is None
-        if new_file:
-            self._columns = list(row)
-        _append(self.csv, _csv_text(self._columns, [row], header=new_file))
+        columns = list(row) if new_file else self._columns
+        sizes = _size(self.jsonl), _size(self.csv)
+        path = self.jsonl
+        try:
+            _append(self.jsonl, json.dumps(row) + "\n")
+            path = self.csv
+            _append(self.csv, _csv_text(columns, [row], header=new_file))
+        except OSError as exc:
+            _cut_back(self.jsonl, sizes[0])
+            _cut_back(self.csv, sizes[1])
+            raise WriteFailed(f"the {self.jsonl.stem} records", path, exc, row.get("step")) from exc
+        self._columns = columns
 
     def trim(self, max_step: int) -> int:
         """Drop a torn last line and the records with step > max_step; returns the records kept."""
         kept = [r for r in read_jsonl(self.jsonl) if r.get("step", 0) <= max_step]
-        atomic_write(self.jsonl, "".join(json.dumps(r) + "\n" for r in kept))
+        _written(self.jsonl.name, self.jsonl, max_step, atomic_write, self.jsonl,
+                 "".join(json.dumps(r) + "\n" for r in kept))
         if kept:
             self._columns = self._columns or list(kept[0])
-            atomic_write(self.csv, _csv_text(self._columns, kept, header=True))
+            _written(self.csv.name, self.csv, max_step, atomic_write, self.csv, _csv_text(self._columns, kept, header=True))
         else:
             if self.csv.exists():
                 self.csv.unlink()
@@ -268,14 +339,18 @@ class RunWriter:
         self.eval: list[RecordFile] = []
         for k in self.members:
             d = member_dir(run_dir, k)
-            d.mkdir(parents=True, exist_ok=True)
-            atomic_write(d / OWNER, json.dumps({"process": process}) + "\n")
+            _written(f"member {k}'s {OWNER}", d / OWNER, None, self._start_member, d, process)
             self.train.append(RecordFile(d, TRAIN_RECORDS))
             self.eval.append(RecordFile(d, EVAL_RECORDS))
         self._tb = None
         if tensorboard:
             from tensorboardX import SummaryWriter  # optional dependency
             self._tb = [SummaryWriter(str(run_dir / "tensorboard" / str(k))) for k in self.members]
+
+    @staticmethod
+    def _start_member(directory: pathlib.Path, process: int) -> None:
+        directory.mkdir(parents=True, exist_ok=True)
+        atomic_write(directory / OWNER, json.dumps({"process": process}) + "\n")
 
     def write(self, kind: str, step: int, per_member: Iterable[Mapping[str, Any]]) -> None:
         """One record per member held here, in the order of `members`."""

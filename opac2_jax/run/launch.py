@@ -15,9 +15,11 @@ import numpy as np
 
 from opac2_jax.run import flags as cfg_lib
 from opac2_jax.run import folder as rundir
+from opac2_jax.run import preflight
 from opac2_jax.run.flags import ConfigError, TrainConfig, config_from_json, config_to_json
 from opac2_jax.run.signals import StopSignals
 from opac2_jax.run.watchdog import Watchdog
+from opac2_jax.run.write_failure import WriteFailed
 
 # What the compile announcement says of a Safety Gym task: on a CPU XLA's own "Very slow compile?"
 # notice (logged as an error, with no flag to turn it off) comes 2 minutes into it.
@@ -55,13 +57,11 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
 
 def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
     """Choose and check the run directory; refuse to clobber an existing run. With modify=False
-    only the checks run (the other processes of a jax.distributed run; process 0 prepares)."""
-    run_dir = cfg.out or pathlib.Path("runs") / f"{cfg.env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
-    if cfg.resume is None and run_dir.exists() and any(run_dir.iterdir()):
-        if not cfg.overwrite:
-            raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
-        if not rundir.is_run_dir(run_dir):
-            raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
+    only the checks run (the other processes of a jax.distributed run; process 0 prepares). The
+    writers' lock files stay (`opac2_jax.run.lock`)."""
+    run_dir = preflight.default_run_dir(cfg)
+    if cfg.resume is None:
+        preflight.check_fresh(run_dir, cfg.overwrite)
     if not modify:
         return run_dir
     try:
@@ -72,8 +72,7 @@ def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
     except OSError as exc:
         raise ConfigError(f"--out {run_dir} is not writable: {exc.strerror or exc}")
     if cfg.resume is None and cfg.overwrite:
-        import shutil
-        for child in run_dir.iterdir():
+        for child in rundir.contents(run_dir):
             shutil.rmtree(child) if child.is_dir() else child.unlink()
     return run_dir
 
@@ -90,19 +89,37 @@ def checked_config(cli: TrainConfig) -> tuple[TrainConfig, dict[str, Any]]:
 
 # ---------------------------------------------------------------------------------- the run
 def run(cfg: TrainConfig) -> pathlib.Path:
-    """Train; returns the run directory. Raises ConfigError for bad input before writing anything.
+    """Train; returns the run directory. Raises ConfigError for bad input before writing anything,
+    WriteFailed (naming the last complete checkpoint) where a write into the run directory fails.
 
-    Stop signals are answered from the first line on (`opac2_jax.run.signals`): during start-up by
-    ending the process at once, while training by stopping after the current chunk."""
+    The run directory is checked and locked first, before JAX is imported (`opac2_jax.run.preflight`),
+    and stays locked to the end. Stop signals are answered from the first line on
+    (`opac2_jax.run.signals`): during start-up by ending the process at once, while training by
+    stopping after the current chunk."""
     stopper = StopSignals()
+    folder = None
     try:
+        folder = preflight.claim_folder(cfg)
         cfg, physics = checked_config(cfg)
         watchdog = Watchdog(cfg.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
         try:
-            return _run(cfg, physics, watchdog, stopper)
+            return _run(cfg, physics, watchdog, stopper, folder)
         finally:
             watchdog.finish()
+    except ConfigError:
+        if folder is not None:
+            folder.refused()
+        raise
+    except (WriteFailed, OSError) as exc:
+        if folder is None:
+            raise
+        if not isinstance(exc, WriteFailed):  # a write outside the run directory's own writers
+            exc = WriteFailed("the run directory", getattr(exc, "filename", None) or folder.run_dir, exc)
+        exc.advise(folder.run_dir, rundir.last_checkpoint(folder.run_dir))
+        raise exc
     finally:
+        if folder is not None:
+            folder.release()
         stopper.close()
 
 
@@ -119,8 +136,10 @@ def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
     return cleanup
 
 
-def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper: StopSignals) -> pathlib.Path:
-    """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
+def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper: StopSignals,
+         folder: preflight.RunFolder) -> pathlib.Path:
+    """The run itself, in the checked and locked `folder`; `watchdog` learns each phase that could
+    stall before the first chunk ends."""
     from opac2_jax.training import cpu_pool
 
     watchdog.enter("importing JAX and joining the devices")
@@ -143,22 +162,18 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     watchdog.enter("building the env")
     algo, algo_config, members, hparams = setup.build_algorithm(cfg)
     env = setup.make_env(cfg.env, physics, setup.worlds_per_call(cfg, len(members)))
-    if cfg.resume is not None:
-        run_dir = cfg.resume
-        if not rundir.checkpoints_dir(run_dir).exists():
-            raise ConfigError(f"--resume {run_dir}: no checkpoints directory")
-    # Every process checks the directory (a shared filesystem), so bad input fails everywhere at once;
-    # then process 0 alone creates or clears it while the others wait.
+    # Every process checked and locked the directory (a shared filesystem) before JAX, so bad input
+    # fails everywhere at once; process 0 alone creates or clears it while the others wait.
     if dist.process_count() > 1 and cfg.out is None:
         raise ConfigError("--out is required under jax.distributed (every process must name the same directory)")
-    run_dir = prepare_run_dir(cfg, modify=False)
+    folder.confirm(dist.process_index())
+    run_dir = folder.run_dir
     watchdog.enter("the other processes (run directory)")
     dist.barrier("run directory checked")
     if dist.is_primary():
-        created = not run_dir.exists()
-        prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen above, once
+        prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen before, once
         if cfg.resume is None:
-            stopper.on_startup_stop(_startup_cleanup(run_dir, created))
+            stopper.on_startup_stop(_startup_cleanup(run_dir, folder.created is not None))
     dist.barrier("run directory ready")
 
     spec = setup.loop_spec(cfg)
@@ -198,7 +213,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
         device=str(jax.devices()[0]), matmul_precision=jax.config.jax_default_matmul_precision)
     primary = dist.is_primary()
     if resumed_from is None and primary:
-        rundir.write_config(run_dir, config_record)
+        rundir.write_config(run_dir, config_record, step=int(state.step))
     if primary:
         print_config(config_record, run_dir)
 
@@ -300,13 +315,18 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
                     f"member(s) {newly} diverged; checkpoint written at step {step}. Rerun with "
                     f"--resume {run_dir} --drop-diverged to continue with the healthy members")
     finally:
+        failing = sys.exc_info()[1]  # a failed write on its way out is the one to report, not timing.json's
         progress.close()
         writer.close()
-        rundir.write_timing(run_dir, {
-            "compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
-            "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
-            "device": str(jax.devices()[0]),
-        }, process=dist.process_index())
+        try:
+            rundir.write_timing(run_dir, {
+                "compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
+                "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
+                "device": str(jax.devices()[0]),
+            }, process=dist.process_index())
+        except WriteFailed:
+            if not isinstance(failing, WriteFailed):
+                raise
         if checkpointer:
             checkpointer.close()
     if primary and stop:

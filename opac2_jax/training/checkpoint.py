@@ -11,20 +11,30 @@ programs from the compilation cache instead of compiling them again.
 Buffers are a separate item so they can be left out (`--no-buffer-checkpoint`), at the price of
 an inexact resume. A single-process save also lists every file's size (`sizes.json`), so a step cut
 short later (a full disk, a partial copy) is refused before orbax reads it.
+A save that fails (a full disk, a read-only or vanished folder) raises `WriteFailed` with its step
+removed, the earlier steps untouched; orbax's own reports of it (the ERROR logs of its writer
+threads, the callbacks of writes still in flight into a closed event loop) are held back, since
+the one line of WriteFailed says it all (OPAC2_JAX_DEBUG=1 lets them through).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
 import pathlib
-from typing import Any
+import shutil
+import sys
+import time
+from typing import Any, Iterator
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
 from opac2_jax.run import folder as rundir
+from opac2_jax.run.write_failure import WriteFailed, debug
 from opac2_jax.training.loop import LoopState
 
 
@@ -99,30 +109,126 @@ def _abstract(items: dict[str, Any]) -> dict[str, Any]:
             else np.empty(np.shape(v), v.dtype) for k, v in items.items()}
 
 
+# Loggers orbax reports a failed save through, besides the exception itself.
+_ORBAX_LOGGERS = ("absl", "asyncio")
+
+
+class _Held(logging.Filter):
+    def __init__(self) -> None:
+        super().__init__()
+        self.records: list[logging.LogRecord] = []
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        self.records.append(record)
+        return False
+
+
+def _orbax_unraisable(unraisable: Any) -> bool:
+    """An unraisable exception of a failed save's writes still in flight: tensorstore calling back
+    into the save's closed event loop, or an orbax coroutine collected at exit."""
+    exc = unraisable.exc_value
+    if isinstance(exc, RuntimeError) and "Event loop is closed" in str(exc):
+        return True
+    code = getattr(unraisable.object, "cr_code", None) or getattr(unraisable.object, "__code__", None)
+    tb = unraisable.exc_traceback
+    files = [code.co_filename] if code is not None else []
+    while tb is not None:
+        files.append(tb.tb_frame.f_code.co_filename)
+        tb = tb.tb_next
+    return any("orbax" in f for f in files)
+
+
+def _hush_failed_save() -> None:
+    """From a failed save on, for the rest of the process: drop what orbax still reports of it."""
+    for name in _ORBAX_LOGGERS:
+        logging.getLogger(name).addFilter(lambda record: False)
+    previous = sys.unraisablehook
+
+    def hook(unraisable: Any) -> None:
+        if not _orbax_unraisable(unraisable):
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+
+
+@contextlib.contextmanager
+def _quiet_save() -> Iterator[None]:
+    """Hold orbax's reports during a save (log records, unraisable exceptions of its writer
+    threads): let them through after a save that succeeds, drop them (and what follows,
+    `_hush_failed_save`) after one that fails. OPAC2_JAX_DEBUG=1: hold nothing."""
+    if debug():
+        yield
+        return
+    held = _Held()
+    raised: list[Any] = []
+    previous = sys.unraisablehook
+
+    def hold(unraisable: Any) -> None:
+        raised.append(unraisable) if _orbax_unraisable(unraisable) else previous(unraisable)
+
+    for name in _ORBAX_LOGGERS:
+        logging.getLogger(name).addFilter(held)
+    sys.unraisablehook = hold
+    saved = False
+    try:
+        yield
+        saved = True
+    finally:
+        for name in _ORBAX_LOGGERS:
+            logging.getLogger(name).removeFilter(held)
+        sys.unraisablehook = previous
+        if not saved:
+            _hush_failed_save()
+    for record in held.records:
+        logging.getLogger(record.name).handle(record)
+    for unraisable in raised:
+        previous(unraisable)
+
+
 class Checkpointer:
     """Save and restore LoopStates under RUN_DIR/checkpoints, keeping the last `keep`."""
 
     def __init__(self, run_dir: pathlib.Path, keep: int, with_buffers: bool):
         self.directory = rundir.checkpoints_dir(run_dir).resolve()
         self.with_buffers = with_buffers
+        self._failed = False
         self.manager = ocp.CheckpointManager(
             self.directory,
             options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False),
         )
 
     def save(self, state: LoopState, meta: dict[str, Any]) -> None:
-        """Write the whole state at its step (synchronously: the step is complete when this returns)."""
+        """Write the whole state at its step (synchronously: the step is complete when this returns);
+        WriteFailed, with the step's partial files removed, if it cannot be written."""
+        step = int(state.step)
         core, buffers = _split(state)
         meta = {**meta, "buffers": self.with_buffers, "signature": _signature(core),
                 "buffer_signature": _signature(buffers)}
         items = {"state": ocp.args.StandardSave(_to_items(core)), "meta": ocp.args.JsonSave(meta)}
         if self.with_buffers:
             items["buffers"] = ocp.args.StandardSave(_to_items(buffers))
-        self.manager.save(int(state.step), args=ocp.args.Composite(**items), force=True)
-        self.manager.wait_until_finished()
-        if jax.process_count() == 1:  # other processes' files may not be visible from this one
-            step_dir = self._step_dir(int(state.step))
-            rundir.write_json(step_dir / SIZES, _file_sizes(step_dir))
+        try:
+            with _quiet_save():
+                self.manager.save(step, args=ocp.args.Composite(**items), force=True)
+                self.manager.wait_until_finished()
+                if jax.process_count() == 1:  # other processes' files may not be visible from this one
+                    step_dir = self._step_dir(step)
+                    rundir.write_json(step_dir / SIZES, _file_sizes(step_dir))
+        except Exception as exc:  # orbax reports an OS error as a ValueError (tensorstore's), among others
+            self._failed = True
+            self._remove_step(step)
+            raise WriteFailed("the checkpoint", self._step_dir(step), exc, step) from exc
+
+    def _remove_step(self, step: int) -> None:
+        """Remove what a failed save of `step` left (its temporary directory, or the step itself if
+        only sizes.json failed); again after a moment, for writes still in flight when it failed."""
+        for attempt in range(3):
+            if attempt:
+                time.sleep(0.5)
+            left = [p for p in self.directory.glob(f"{step}*") if p.name == str(step)
+                    or p.name.startswith(f"{step}.orbax-checkpoint-tmp")] if self.directory.is_dir() else []
+            for path in left:
+                shutil.rmtree(path, ignore_errors=True)
 
     def _step_dir(self, step: int) -> pathlib.Path:
         return self.directory / str(step)  # orbax's default step name
@@ -157,7 +263,11 @@ class Checkpointer:
         return core.replace(members=members), meta
 
     def close(self) -> None:
-        self.manager.close()
+        try:
+            self.manager.close()
+        except Exception:
+            if not self._failed:
+                raise  # after a failed save, the failure is what the run reports
 
 
 def _first_line(exc: BaseException) -> str:

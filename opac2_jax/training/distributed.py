@@ -27,6 +27,24 @@ def _under_slurm() -> bool:
     return "SLURM_JOB_ID" in os.environ and int(os.environ.get("SLURM_NTASKS", "1") or 1) > 1
 
 
+def process_index_from_env(mode: str) -> int | None:
+    """This process's index as the environment names it before JAX starts (so the run folder can be
+    locked first): 0 for a single-process run; None where only JAX's cluster detection can tell."""
+    if mode == "off":
+        return 0
+    given = [v for v in ENV_VARS if os.environ.get(v)]
+    names = (["JAX_PROCESS_ID"] if given else ["SLURM_PROCID"] if _under_slurm() else
+             ["SLURM_PROCID", "OMPI_COMM_WORLD_RANK", "PMIX_RANK", "PMI_RANK"] if mode == "on" else [])
+    if not names:
+        return 0
+    for name in names:
+        try:
+            return int(os.environ[name])
+        except (KeyError, ValueError):
+            continue
+    return None
+
+
 def initialize(mode: str) -> None:
     """Join the process group when asked ('on'), or when the environment says so ('auto')."""
     if mode == "off":
