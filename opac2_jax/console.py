@@ -1,4 +1,5 @@
-"""What a run prints: the resolved config at the start, a progress line per chunk, a summary at the end."""
+"""What a run prints: the resolved config at the start, a progress line per chunk (the last finished
+training episodes and the last evaluation), a summary at the end."""
 
 from __future__ import annotations
 
@@ -52,7 +53,11 @@ def print_config(record: dict[str, Any], run_dir: pathlib.Path) -> None:
 
 class Progress:
     """A rich progress bar with env-steps/s, updates/s and ETA on a terminal, plain progress lines
-    every PLAIN_EVERY_S seconds otherwise (a log file), plus one line per chunk."""
+    every PLAIN_EVERY_S seconds otherwise (a log file), plus one line per chunk.
+
+    A chunk's line gives the figures of the last training episodes that finished, at or before it,
+    with the step they finished at, and those of the last evaluation: with many envs per member
+    started together, training episodes all end in the same iteration, and most chunks end none."""
 
     PLAIN_EVERY_S = 30.0
 
@@ -63,6 +68,8 @@ class Progress:
         self._bar = None
         self._start, self._t_start = start, time.time()
         self._t_plain = self._t_start
+        self._episodes: tuple[int, dict[str, np.ndarray]] | None = None  # (step, figures) of the last finished
+        self._eval: tuple[int, dict[str, np.ndarray]] | None = None  # (step, figures) of the last evaluation
         if enabled and sys.stdout.isatty():
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
             self._bar = Progress(TextColumn("[bold]{task.description}"), BarColumn(),
@@ -94,20 +101,48 @@ class Progress:
         else:
             print(text, flush=True)
 
-    def update(self, step: int, m: dict[str, np.ndarray]) -> None:
+    def update(self, step: int, m: dict[str, np.ndarray], episode_step: int | None = None) -> None:
+        """After each chunk: its line. `m` is the chunk's record; `episode_step` the step at which its
+        last training episodes finished (`episode_end_step`; None: at the chunk's end, `step`)."""
         if self._bar is not None:
             self._bar.update(self._task, completed=min(step, self.total), sps=float(m["perf/env_steps_per_s"][0]),
                              ups=float(np.sum(m["perf/updates_per_s"])))
-        self._print(f"step {step:>9,}  " + "  ".join(
-            f"{name} {_ms(m[f'train/episode_{name}'])}" for name in ("reward", "incentive", "cost")))
+        figures = {name: np.asarray(m[f"train/episode_{name}"], dtype=float)
+                   for name in ("reward", "incentive", "cost")}
+        if np.any(np.isfinite(figures["reward"])):
+            self._episodes = (step if episode_step is None else episode_step, figures)
+        self._print(f"step {step:>9,}  {self._episodes_text()}{self._eval_text()}")
+
+    def _episodes_text(self) -> str:
+        if self._episodes is None:
+            return "episodes: none finished" + (" yet" if self._start == 0 else f" since step {self._start:,}")
+        at, figures = self._episodes
+        return f"episodes @ {at:>9,}  " + "  ".join(f"{name} {_ms(x)}" for name, x in figures.items())
+
+    def _eval_text(self) -> str:
+        if self._eval is None:
+            return ""
+        at, ev = self._eval
+        return f"  eval @ {at:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}"
 
     def log_eval(self, step: int, ev: dict[str, np.ndarray]) -> None:
+        self._eval = (step, {k: np.asarray(ev[k], dtype=float) for k in ("eval/reward", "eval/cost")})
         self._print(f"eval {step:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}  "
                     f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}")
 
     def close(self) -> None:
         if self._bar is not None:
             self._bar.stop()
+
+
+def episode_end_step(episodes: np.ndarray, step: int, num_envs: int) -> int | None:
+    """The env step at which the last training episodes of a window of iterations finished.
+
+    `episodes`: the episodes each iteration finished, [iterations, members], the last iteration
+    ending at env step `step`; each iteration is `num_envs` steps. None when none finished."""
+    episodes = np.asarray(episodes, dtype=float).reshape(len(episodes), -1)
+    ended = np.flatnonzero(np.nansum(episodes, axis=1) > 0)
+    return None if ended.size == 0 else step - (len(episodes) - 1 - int(ended[-1])) * num_envs
 
 
 def _duration(seconds: float) -> str:

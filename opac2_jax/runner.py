@@ -136,7 +136,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     # bits and compound over millions of updates; the default here is full fp32.
     jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
     from opac2_jax.checkpoint import CheckpointError, Checkpointer
-    from opac2_jax.console import Progress, print_config, print_summary
+    from opac2_jax.console import Progress, episode_end_step, print_config, print_summary
     from opac2_jax.evaluation import Evaluator
     from opac2_jax.loop import DIVERGENCE_REASONS, Trainer, summarize
 
@@ -261,7 +261,8 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
                 progress.advance(step)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # nan-means of metrics with no finite value
-                metrics = summarize({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}, xp=np)
+                window_rows = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+                metrics = summarize(window_rows, xp=np)
             diverged, diverged_step = dist.gather((state.members.diverged, state.members.diverged_step))
             dt = time.time() - t
             train_s += dt
@@ -271,7 +272,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
             metrics["time"] = np.full(len(members), time.time() - t0)
             metrics["diverged"] = (diverged > 0).astype(float)
             writer.write("train", step, dist.rows(metrics, owned))
-            progress.update(step, metrics)
+            progress.update(step, metrics, episode_end_step(window_rows["episodes"], step, cfg.num_envs))
             stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
             if cfg.eval_every and (step >= next_eval or (step >= end_step and not stop)):
                 te = time.time()

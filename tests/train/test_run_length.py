@@ -26,6 +26,11 @@ def test_stops_at_total_steps_with_a_final_evaluation(tmp_path, capsys, monkeypa
     assert ev["step"] == 435
     assert np.isfinite(ev["diag/q_error"])
     assert "diag/td_val_mean" in ev  # None here: 435 steps leave fewer held-out transitions than a batch
+    # Every env starts together and the 50-step episodes end at step 250, the first chunk's end: the
+    # second chunk's line still gives them, with the step they finished at.
+    chunk_lines = [ln for ln in printed.splitlines() if ln.startswith("step ")]
+    assert [ln.split("reward")[0].split() for ln in chunk_lines] == [
+        ["step", "250", "episodes", "@", "250"], ["step", "435", "episodes", "@", "250"]], chunk_lines
     lines = [ln for ln in printed.splitlines() if ln.startswith("progress ")]
     assert lines and lines[-1].startswith("progress       435/435 steps (100.0%)"), lines
 
