@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: no finished runs under {root}", file=sys.stderr)
             return 2
         out = root / "_figure"
-        for mod in ("opac2_jax.report.analysis", "opac2_jax.plot"):
+        for mod in ("opac2_jax.analysis", "opac2_jax.plot"):
             rc = subprocess.call([sys.executable, "-m", mod, *dirs, "--out", str(out)])
             if rc:
                 return rc

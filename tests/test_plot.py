@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from opac2_jax.report import analysis
-from opac2_jax.report import plot
+from opac2_jax.report import load
+from opac2_jax.report import plot, stats
 from tests.synthetic_runs import make_run, make_suite
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -53,7 +53,7 @@ def test_missing_keys_skip_panel_and_figure(tmp_path: Path) -> None:
         records = [json.loads(line) for line in path.read_text().splitlines()]
         path.write_text("".join(json.dumps({k: v for k, v in r.items() if not k.startswith("diag/")}) + "\n"
                                 for r in records))
-    members = analysis.load_runs([run, other])
+    members = load.load_runs([run, other])
     colors = plot.group_colors([m.group for m in members])
     notes: list[str] = []
     made = plot.per_env_figure(members, "diag/q_error", "Q error", "Q error", False, True, colors,
@@ -69,8 +69,8 @@ def test_missing_keys_skip_panel_and_figure(tmp_path: Path) -> None:
 def test_mean_std_curve_interpolates_misaligned_steps(tmp_path: Path) -> None:
     a = make_run(tmp_path / "a", "sac", "PointGoal2", seeds=(0,), n_evals=4, step_size=1000)
     b = make_run(tmp_path / "b", "sac", "PointGoal2", seeds=(0,), n_evals=2, step_size=1500)
-    members = analysis.load_runs([a, b])
-    steps, mu, sd = plot.mean_std_curve(members, "eval/incentive")
+    members = load.load_runs([a, b])
+    steps, mu, sd = stats.mean_std_curve(members, "eval/incentive")
     assert steps.tolist() == [1000.0, 1500.0, 2000.0, 3000.0, 4000.0]
     # run a: 10 + t at step 1000 t; run b: 10 + t at step 1500 t -> at 3000 both are 13 vs 12.
     assert mu[3] == pytest.approx(12.5) and sd[3] == pytest.approx(np.std([13.0, 12.0], ddof=1))

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from opac2_jax.report import analysis
+from opac2_jax.report import tables
 from opac2_jax.run import folder as rundir
 from tests.synthetic_runs import make_run
 
@@ -103,7 +103,7 @@ def test_analysis_refuses_a_corrupt_record_file(tmp_path: Path, capsys: pytest.C
     path = run / "members" / "0" / "eval.jsonl"
     lines = path.read_text().splitlines(keepends=True)
     path.write_text("".join(lines[:2] + ['{"step": 25\n'] + lines[2:]))
-    assert analysis.main([str(run), "--out", str(tmp_path / "out")]) == 2
+    assert tables.main([str(run), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "line 3" in err[0]
     assert not (tmp_path / "out").exists()

@@ -16,8 +16,9 @@ Writes PNGs under ``--out`` only (``plot_notes.txt`` lists what was skipped and 
   TD-error variance"), and ``diagnostics_<env>.png``: reward, Q error (return units) and TD variance of one env side by side
   (the layout of Fig. 1).
 
-Statistics come from ``opac2_jax.report.analysis`` (same flags, same meaning). A panel without finite data
-shows a note instead of a curve; a figure without any data is not written.
+Statistics come from ``opac2_jax.report.tables.analyse`` (same flags, same meaning as ``python -m
+opac2_jax.analysis``). A panel without finite data shows a note instead of a curve; a figure without
+any data is not written.
 """
 
 from __future__ import annotations
@@ -37,8 +38,11 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import EngFormatter  # noqa: E402
 
-from opac2_jax.report import analysis  # noqa: E402
 from opac2_jax.report import reference_scores as refs  # noqa: E402
+from opac2_jax.report import tables  # noqa: E402
+from opac2_jax.report.load import Member, by_group_env, companion_keys, group_sort_key  # noqa: E402
+from opac2_jax.report.stats import mean_std_curve  # noqa: E402
+from opac2_jax.run.folder import RunDirError  # noqa: E402
 
 PROG = "opac2_jax.plot"
 DPI = 120
@@ -57,40 +61,13 @@ DIAG_FIGS = (
 
 
 # ----------------------------------------------------------------------------------------------
-# Curve statistics
-
-
-def mean_std_curve(members: Sequence[analysis.Member], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean and std over members on the union of their steps, each member interpolated in its own range."""
-    runs = [analysis.series(m, key) for m in members]
-    runs = [(s, v) for s, v in runs if s.size]
-    if not runs:
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    grid = np.unique(np.concatenate([s for s, _ in runs]))
-    table = np.full((len(runs), grid.size), np.nan)
-    for row, (s, v) in enumerate(runs):
-        inside = (grid >= s[0]) & (grid <= s[-1])
-        table[row, inside] = np.interp(grid[inside], s, v)
-    count = np.sum(np.isfinite(table), axis=0)
-    mean = np.nanmean(table, axis=0)
-    std = np.full(grid.size, np.nan)
-    several = count > 1
-    std[several] = np.nanstd(table[:, several], axis=0, ddof=1)
-    return grid, mean, std
-
-
-def by_group_env(members: Sequence[analysis.Member]) -> dict[tuple[str, str], list[analysis.Member]]:
-    """Members keyed by (algorithm label, env)."""
-    out: dict[tuple[str, str], list[analysis.Member]] = {}
-    for member in members:
-        out.setdefault((member.group, member.env), []).append(member)
-    return out
+# Colours
 
 
 def group_colors(groups: Sequence[str]) -> dict[str, tuple]:
     """One fixed colour per algorithm across every figure (OPAC² first)."""
     cmap = plt.get_cmap("tab10")
-    ordered = sorted(set(groups), key=analysis.group_sort_key)
+    ordered = sorted(set(groups), key=group_sort_key)
     return {g: cmap(i % 10) for i, g in enumerate(ordered)}
 
 
@@ -126,7 +103,7 @@ def empty_panel(ax: plt.Axes, message: str) -> None:
 
 def add_legend(fig: plt.Figure, colors: dict[str, tuple], groups: Sequence[str]) -> None:
     """One legend for the whole figure, below the panels."""
-    shown = sorted(set(groups), key=analysis.group_sort_key)
+    shown = sorted(set(groups), key=group_sort_key)
     handles = [Line2D([], [], color=colors[g], lw=2, label=g) for g in shown]
     fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 4), frameon=False)
 
@@ -143,10 +120,10 @@ def _marker(steps: np.ndarray) -> str | None:
     return "o" if steps.size <= 3 else None
 
 
-def draw_curves(ax: plt.Axes, cells: dict[str, list[analysis.Member]], key: str, colors: dict) -> list[str]:
+def draw_curves(ax: plt.Axes, cells: dict[str, list[Member]], key: str, colors: dict) -> list[str]:
     """Mean ± std lines of one key per algorithm in one panel; returns the algorithms drawn."""
     drawn = []
-    for group, members in sorted(cells.items(), key=lambda item: analysis.group_sort_key(item[0])):
+    for group, members in sorted(cells.items(), key=lambda item: group_sort_key(item[0])):
         steps, mu, sd = mean_std_curve(members, key)
         if not steps.size:
             continue
@@ -183,7 +160,7 @@ def style_panel(ax: plt.Axes, title: str, ylabel: str, log_y: bool, zero_line: b
 
 
 def per_env_figure(
-    members: Sequence[analysis.Member], key: str, title: str, ylabel: str, log_y: bool, zero_line: bool,
+    members: Sequence[Member], key: str, title: str, ylabel: str, log_y: bool, zero_line: bool,
     colors: dict, path: Path, notes: list[str],
 ) -> Path | None:
     """A grid of per-env curves of one key; None (with a note) when no member logged it."""
@@ -269,7 +246,7 @@ def iqm_curve_figure(result: dict, colors: dict, path: Path, notes: list[str]) -
 
 
 def env_diagnostics_figure(
-    members: Sequence[analysis.Member], env: str, reward_key: str, colors: dict, path: Path, notes: list[str]
+    members: Sequence[Member], env: str, reward_key: str, colors: dict, path: Path, notes: list[str]
 ) -> Path | None:
     """Fig. 1 layout for one env: reward, Q error and validation TD variance side by side.
 
@@ -300,11 +277,11 @@ def env_diagnostics_figure(
     return save(fig, path)
 
 
-def render_all(result: dict, members: Sequence[analysis.Member], out: Path) -> tuple[list[Path], list[str]]:
+def render_all(result: dict, members: Sequence[Member], out: Path) -> tuple[list[Path], list[str]]:
     """Every figure into ``out``; returns the files written and the notes on what was skipped."""
     out.mkdir(parents=True, exist_ok=True)
     colors = group_colors([m.group for m in members])
-    keys = analysis.companion_keys(result["settings"]["metric"])
+    keys = companion_keys(result["settings"]["metric"])
     notes: list[str] = []
     written = [
         per_env_figure(members, keys[which], title, ylabel, log_y, zero, colors, out / f"{stem}.png", notes)
@@ -323,29 +300,29 @@ def render_all(result: dict, members: Sequence[analysis.Member], out: Path) -> t
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    """The CLI of this module (the statistics flags are those of opac2_jax.report.analysis)."""
+    """The CLI of this module (the statistics flags are those of opac2_jax.report.tables)."""
     parser = argparse.ArgumentParser(prog=f"python -m {PROG}", description=__doc__.split("\n\n")[0])
     parser.add_argument("run_dirs", nargs="+", type=Path, metavar="RUN_DIR")
     parser.add_argument("--out", type=Path, required=True, help="output directory for the PNGs")
-    parser.add_argument("--metric", default=analysis.DEFAULT_METRIC)
-    parser.add_argument("--last-k", type=int, default=analysis.DEFAULT_LAST_K)
-    parser.add_argument("--reps", type=int, default=analysis.DEFAULT_REPS)
+    parser.add_argument("--metric", default=tables.DEFAULT_METRIC)
+    parser.add_argument("--last-k", type=int, default=tables.DEFAULT_LAST_K)
+    parser.add_argument("--reps", type=int, default=tables.DEFAULT_REPS)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--reference", choices=("ppo", "runs"), default="ppo")
-    analysis.add_max_step(parser)
+    tables.add_max_step(parser)
     return parser.parse_args(argv)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI entry point: 0 on success, 2 on unreadable input."""
     args = parse_args(argv)
-    if (status := analysis.check_args(args, PROG)) is not None:
+    if (status := tables.check_args(args, PROG)) is not None:
         return status
     try:
-        result, scores = analysis.analyse(args.run_dirs, args.metric, args.last_k, args.reps, args.seed,
-                                          args.reference, max_step=args.max_step)
-    except analysis.RunDirError as err:
-        return analysis.fail(str(err), PROG)
+        result, scores = tables.analyse(args.run_dirs, args.metric, args.last_k, args.reps, args.seed,
+                                        args.reference, max_step=args.max_step)
+    except RunDirError as err:
+        return tables.fail(str(err), PROG)
     members = [s.member for s in scores]
     written, notes = render_all(result, members, args.out)
     notes = result["notes"] + notes
