@@ -36,9 +36,9 @@ def parse(argv: list[str] | None) -> TrainConfig:
 def check(argv: list[str] | None) -> TrainConfig:
     """The config a command line runs, every value within its domain, nothing built or written;
     ConfigError for bad input (what `main` prints as one line with exit code 2)."""
-    from opac2_jax.run.launch import checked_config
+    from opac2_jax.run.plan import checked_flags
 
-    return checked_config(parse(argv))[0]
+    return checked_flags(parse(argv))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -56,4 +56,15 @@ def make(name: str, preset: str = "default", nworld: int = 1, **options: Any) ->
     return NavigationEnv(_robot(robot_name), _task(name[len(robot_name):], robot_name), physics, nworld=nworld)
 
 
-__all__ = ["make", "ENV_NAMES", "Env", "State", "AutoReset", "Physics"]
+def action_size(name: str) -> int:
+    """The action size of a named task, read from its robot's XML without building the scene (which
+    tasks can share a policy network)."""
+    if name not in ENV_NAMES:
+        raise ValueError(f"unknown env {name!r}; valid names: {', '.join(ENV_NAMES)}")
+    import mujoco
+
+    robot_name = next(r for r in ROBOTS if name.startswith(r))
+    return int(mujoco.MjModel.from_xml_path(str(_robot(robot_name).xml_path)).nu)
+
+
+__all__ = ["make", "action_size", "ENV_NAMES", "Env", "State", "AutoReset", "Physics"]

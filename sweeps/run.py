@@ -22,7 +22,8 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from opac2_jax.run import folder as rundir
-from opac2_jax.run.flags import ConfigError, TrainConfig, validate
+from opac2_jax.run.checks import validate
+from opac2_jax.run.flags import ConfigError, TrainConfig
 from sweeps import estimate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run from a checkout

@@ -46,9 +46,9 @@ import tyro
 _cli = tyro.cli
 def cli(*a, **k):
     cfg = _cli(*a, **k)
-    from opac2_jax.run import flags as config
-    if isinstance(cfg, config.TrainConfig) and cfg.resume is None:  # train.py: its checks before a run
-        config.validate(cfg)
+    from opac2_jax.run import checks, flags
+    if isinstance(cfg, flags.TrainConfig) and cfg.resume is None:  # train.py: its checks before a run
+        checks.validate(cfg)
     raise Parsed()
 tyro.cli = cli
 out = []

@@ -17,7 +17,6 @@ throughout, as the paper ran SAC.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, Optional
 
 import jax
@@ -26,6 +25,7 @@ from flax import struct
 
 from opac2_jax import networks as nets
 from opac2_jax.allowed_values import check_fields, option
+from opac2_jax.hyperparameters import field as hparam
 from opac2_jax.algos.common import (
     TrainState,
     adam_init,
@@ -65,15 +65,16 @@ class Config:
 
 @struct.dataclass
 class HParams:
-    """Traced scalar hyperparameters (vmappable like seeds); defaults from Table 1 and Appendix B."""
+    """Traced scalar hyperparameters (vmappable like seeds); defaults, domains and help in
+    `opac2_jax.hyperparameters` (Table 1 and Appendix B)."""
 
-    lr: float = option(1e-4, "(0, inf)")  # Q and π
-    alpha_lr: float = option(5e-4, "(0, inf)")  # log α
-    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.run.flags
-    gamma: float = option(0.99, "[0, 1)")
-    tau: float = option(0.995, "[0, 1]")
-    target_entropy: float = option(math.nan, "(-inf, inf) or nan")  # NaN: −|A|
-    init_log_alpha: float = option(0.0, "(-inf, inf)")
+    lr: float = hparam("lr")
+    alpha_lr: float = hparam("alpha_lr")
+    beta: float = hparam("beta")
+    gamma: float = hparam("gamma")
+    tau: float = hparam("tau")
+    target_entropy: float = hparam("target_entropy")
+    init_log_alpha: float = hparam("init_log_alpha")
 
 
 def _policy_net(cfg: Config, action_size: int) -> nets.GaussianPolicy:

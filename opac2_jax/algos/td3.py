@@ -24,6 +24,7 @@ from flax import struct
 
 from opac2_jax import networks as nets
 from opac2_jax.allowed_values import check_fields, option
+from opac2_jax.hyperparameters import field as hparam
 from opac2_jax.algos.common import (
     TrainState,
     adam_step,
@@ -58,15 +59,16 @@ class Config:
 
 @struct.dataclass
 class HParams:
-    """Traced scalar hyperparameters (vmappable like seeds); defaults from Table 1 and Fujimoto et al."""
+    """Traced scalar hyperparameters (vmappable like seeds); defaults, domains and help in
+    `opac2_jax.hyperparameters` (Table 1 and Fujimoto et al.)."""
 
-    lr: float = option(1e-4, "(0, inf)")  # Q and actor
-    beta: float = option(0.0, "[0, inf)")  # cost weight; per env in opac2_jax.run.flags
-    gamma: float = option(0.99, "[0, 1)")
-    tau: float = option(0.995, "[0, 1]")
-    policy_noise: float = option(0.2, "[0, inf)")  # target-policy smoothing σ
-    noise_clip: float = option(0.5, "[0, inf)")
-    expl_noise: float = option(0.1, "[0, inf)")
+    lr: float = hparam("lr")
+    beta: float = hparam("beta")
+    gamma: float = hparam("gamma")
+    tau: float = hparam("tau")
+    policy_noise: float = hparam("policy_noise")
+    noise_clip: float = hparam("noise_clip")
+    expl_noise: float = hparam("expl_noise")
 
 
 def _actor_net(cfg: Config, action_size: int) -> nets.DeterministicActor:

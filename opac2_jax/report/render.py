@@ -60,11 +60,14 @@ def rollout(run_dir: pathlib.Path, member: int, stochastic: bool, seed: int):
     from opac2_jax.run.build import restore_run
 
     run = restore_run(run_dir)
-    if not 0 <= member < len(run.members):
-        raise ConfigError(f"--member {member}: the run has members 0..{len(run.members) - 1}")
-    env, cfg, algo, record = run.env, run.cfg, run.algo, run.record
-    train = jax.tree.map(lambda x: x[member], run.state.members.train)
-    beta = float(record["members"][member]["hparams"]["beta"])
+    # A task folder of a packed program: its members are one block of the program's.
+    pos = next((i for i, t in enumerate(run.plan.tasks) if t.run_dir.resolve() == run_dir.resolve()), 0)
+    task, env, algo = run.plan.tasks[pos], run.envs[pos], run.algo
+    if not 0 <= member < len(task.members):
+        raise ConfigError(f"--member {member}: the run has members 0..{len(task.members) - 1}")
+    train = jax.tree.map(lambda x: x[task.members[member].index], run.state.members.train)
+    beta = float(task.members[member].hparams["beta"])
+    label = f"{task.env} {run.plan.algo}"
 
     def body(st, k):
         action = algo.act(train, st.obs[None], k, not stochastic)[0]
@@ -79,7 +82,7 @@ def rollout(run_dir: pathlib.Path, member: int, stochastic: bool, seed: int):
         return s0, traj
 
     s0, (qpos, mocap, infos, reward, cost) = jax.device_get(play(jax.random.PRNGKey(seed)))
-    return env, cfg, beta, qpos, mocap, infos, np.asarray(reward), np.asarray(cost)
+    return env, label, beta, qpos, mocap, infos, np.asarray(reward), np.asarray(cost)
 
 
 def render_gif(run_dir: pathlib.Path, out: pathlib.Path, member: int = 0, stochastic: bool = False, seed: int = 0,
@@ -89,14 +92,14 @@ def render_gif(run_dir: pathlib.Path, out: pathlib.Path, member: int = 0, stocha
 
     from envs_mjx.render import FrameRenderer
 
-    env, cfg, beta, qpos, mocap, infos, reward, cost = rollout(run_dir, member, stochastic, seed)
+    env, label, beta, qpos, mocap, infos, reward, cost = rollout(run_dir, member, stochastic, seed)
     renderer = FrameRenderer(env, size, size)
     frames = []
     total_r = np.cumsum(reward - beta * cost)
     total_c = np.cumsum(cost)
     for t in range(0, len(reward), every):
         frame = renderer.frame(qpos[t], mocap[t], {k: v[t] for k, v in infos.items() if k in ("hazards", "goal")})
-        frames.append(_label(frame, f"{cfg.env} {cfg.algo} t={t:4d}  reward {total_r[t]:6.2f}  cost {total_c[t]:4.0f}"))
+        frames.append(_label(frame, f"{label} t={t:4d}  reward {total_r[t]:6.2f}  cost {total_c[t]:4.0f}"))
     renderer.close()
     out.parent.mkdir(parents=True, exist_ok=True)
     imageio.mimsave(out, frames, duration=every * 0.02 * 1000, loop=0)

@@ -12,7 +12,8 @@ import pathlib
 from typing import Annotated, Any, Optional
 
 from opac2_jax import allowed_values as domains
-from opac2_jax.allowed_values import within
+from opac2_jax import hyperparameters
+from opac2_jax.allowed_values import Within, within
 
 # A 1-D task (opac2_jax/testing/toy_env.py) for tests and debugging: learns in seconds on a CPU.
 TEST_ENVS = ("ToyPointGoal",)
@@ -23,18 +24,8 @@ class ConfigError(ValueError):
 
 
 def hparam_domain_text(name: str) -> str:
-    """The domain of hyperparameter `name`, as the HParams of the learners that have it declare it."""
-    from opac2_jax.algos import ALGORITHMS  # loads JAX: only when a domain is checked or shown
-
-    texts = {domains.domain_of(a.HParams, name) for a in ALGORITHMS.values() if name in a.hparam_fields()}
-    if len(texts) != 1 or None in texts:
-        raise AssertionError(f"hyperparameter {name!r} declares no single domain: {texts}")
-    return texts.pop()
-
-
-def hparam_domain(name: str) -> Any:
-    """The --help hint of a comma-list flag: its HParams field's domain, read when --help is shown."""
-    return domains.within(functools.partial(hparam_domain_text, name), "(a value or a comma list, each in {domain})")
+    """The domain of hyperparameter `name`, as `opac2_jax.hyperparameters` declares it."""
+    return hyperparameters.TABLE[name].domain
 
 
 def physics_domains_text() -> str:
@@ -49,13 +40,15 @@ def physics_domains_text() -> str:
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """Everything a run needs. Scalar hyperparameters given as comma lists become vmapped members."""
+class _Flags:
+    """Everything a run needs but the hyperparameters, whose flags `TrainConfig` adds from
+    `opac2_jax.hyperparameters`."""
 
     algo: str = "opac2"
     """Algorithm: opac2 (the paper's), or the baselines sac and td3."""
     env: str = "PointPush2"
-    """One of the nine Safety Gym level-2 tasks, e.g. PointGoal2, CarButton2, DoggoPush2."""
+    """One of the nine Safety Gym level-2 tasks, e.g. PointGoal2, CarButton2, DoggoPush2; or a comma list
+    of tasks with one action size (PointGoal2,PointButton2,PointPush2), trained in one program."""
     num_seeds: Annotated[int, within("[1, inf)")] = 1
     """Independent seeds, run side by side in one vmap."""
     seed: Annotated[int, within("[0, 4294967295]")] = 0
@@ -117,26 +110,6 @@ class TrainConfig:
     first_chunk_timeout: Annotated[float, within("[0, inf)")] = 1800.0
     """Seconds from start until the first chunk must have finished (init, compile, first chunk); past
     it the run prints what it is waiting on and exits with code 4 instead of hanging. 0 turns it off."""
-    # Hyperparameter overrides: a value or a comma-separated list of values (each list entry is a member);
-    # each value must lie in the domain its learner's HParams field declares.
-    lr: Annotated[Optional[str], hparam_domain("lr")] = None
-    """Learning rate of every network (default 1e-4; 5e-5 for Doggo)."""
-    alpha_lr: Annotated[Optional[str], hparam_domain("alpha_lr")] = None
-    """Learning rate of log α (default 5e-4)."""
-    beta: Annotated[Optional[str], hparam_domain("beta")] = None
-    """Cost weight β of r = i - β c (default per env, spec §11.1 / paper Table 2)."""
-    gamma: Annotated[Optional[str], hparam_domain("gamma")] = None
-    """Discount (default 0.99)."""
-    tau: Annotated[Optional[str], hparam_domain("tau")] = None
-    """Polyak coefficient ρ of the target networks (default 0.995)."""
-    policy_noise: Annotated[Optional[str], hparam_domain("policy_noise")] = None
-    """TD3 target-policy smoothing noise (default 0.2)."""
-    noise_clip: Annotated[Optional[str], hparam_domain("noise_clip")] = None
-    """TD3 smoothing noise clip (default 0.5)."""
-    expl_noise: Annotated[Optional[str], hparam_domain("expl_noise")] = None
-    """TD3 exploration noise (default 0.1)."""
-    target_entropy: Annotated[Optional[str], hparam_domain("target_entropy")] = None
-    """Target entropy of the α update (default -|A|)."""
     # Static switches: they change the program, so they are not vmapped.
     num_q: Annotated[Optional[int], within("{1, 2}")] = None
     """Q networks for SAC/TD3 (default 2, clipped double Q; 1 turns it off)."""
@@ -192,103 +165,28 @@ class TrainConfig:
         return out
 
 
-HPARAM_FLAGS = ("lr", "alpha_lr", "beta", "gamma", "tau", "policy_noise", "noise_clip", "expl_noise", "target_entropy")
+HPARAM_FLAGS = hyperparameters.flag_names()
 
 
-def validate(cfg: TrainConfig) -> None:
-    """Reject impossible or contradictory settings before anything is written."""
-    # The registries load JAX, so they are imported here rather than with the module.
-    from envs_mjx import ENV_NAMES
-    from opac2_jax.algos import ALGORITHMS
+def _hparam_flag(h: hyperparameters.Hyperparameter) -> tuple[str, Any, Any]:
+    """A comma-list flag of hyperparameter `h`: its help and domain from the table, no default (the
+    learner's, or the env's, applies)."""
+    import tyro
 
-    if cfg.algo not in ALGORITHMS:
-        raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGORITHMS)}")
-    if cfg.env not in ENV_NAMES + TEST_ENVS:
-        raise ConfigError(f"unknown env {cfg.env!r}; choose one of {', '.join(ENV_NAMES + TEST_ENVS)}")
-    check_domains(cfg)
-    if cfg.chunk_steps < cfg.num_envs:
-        raise ConfigError(f"--chunk-steps {cfg.chunk_steps} is smaller than --num-envs {cfg.num_envs}")
-    if cfg.batch_size > cfg.buffer_size:
-        raise ConfigError(f"--batch-size {cfg.batch_size} is larger than --buffer-size {cfg.buffer_size}")
-    if cfg.buffer_size < cfg.num_envs:
-        raise ConfigError(f"--buffer-size {cfg.buffer_size} is smaller than --num-envs {cfg.num_envs}")
-    algo = ALGORITHMS[cfg.algo]
-    defaults = TrainConfig()
-    for name in sorted(set().union(*(a.options for a in ALGORITHMS.values()))):
-        if getattr(cfg, name) != getattr(defaults, name) and name not in algo.options:
-            users = " and ".join(a.name for a in ALGORITHMS.values() if name in a.options)
-            raise ConfigError(f"--{name.replace('_', '-')} is an option of {users}; it contradicts --algo {cfg.algo}")
-    for name in HPARAM_FLAGS:
-        if getattr(cfg, name) is not None and name not in algo.hparam_fields():
-            raise ConfigError(f"--{name.replace('_', '-')}: {cfg.algo} has no such hyperparameter")
-    if cfg.distributed not in ("auto", "on", "off"):
-        raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
-    if cfg.matmul_precision not in ("highest", "high", "default"):
-        raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
-    if cfg.resume is not None and cfg.overwrite:
-        raise ConfigError("--resume and --overwrite contradict each other")
-    if cfg.physics and cfg.env in TEST_ENVS:
-        raise ConfigError(f"--physics does not apply to {cfg.env}")
-    physics_options(cfg.physics)
+    hint = Within(h.domain, "(a value or a comma list, each in {domain})")
+    return (h.name, Annotated[Optional[str], tyro.conf.arg(help=h.help, help_behavior_hint=hint)],
+            dataclasses.field(default=None))
+
+
+TrainConfig = dataclasses.make_dataclass(
+    "TrainConfig", [_hparam_flag(hyperparameters.TABLE[n]) for n in HPARAM_FLAGS], bases=(_Flags,), frozen=True,
+    namespace={"__doc__": "Everything a run needs. Scalar hyperparameters given as comma lists become vmapped "
+                          "members.", "__module__": __name__})
 
 
 def flag(name: str) -> str:
     """The command-line spelling of TrainConfig field `name`."""
     return "--" + name.replace("_", "-")
-
-
-def check_domains(cfg: TrainConfig) -> None:
-    """Every numeric option within the domain its field declares, and every value of a comma list
-    within its hyperparameter's; ConfigError naming the first one outside (flag, value, domain)."""
-    try:
-        for f in dataclasses.fields(TrainConfig):
-            value = getattr(cfg, f.name)
-            if not domains.is_numeric(TrainConfig, f.name) or value is None:
-                continue
-            text = domains.domain_of(TrainConfig, f.name)
-            if text is None:
-                raise AssertionError(f"TrainConfig.{f.name} declares no domain")
-            domains.check(flag(f.name), value, text, integer=domains.value_type(TrainConfig, f.name) is int)
-        for name, values in cfg.hparam_overrides().items():
-            for value in values:
-                domains.check(flag(name), value, hparam_domain_text(name))
-    except domains.OutOfDomain as exc:
-        raise ConfigError(str(exc)) from None
-
-
-def physics_options(text: str) -> dict[str, Any]:
-    """--physics 'timestep=0.004,substeps=5' as envs_mjx.make options, each a field of
-    envs_mjx.Physics (or `preset`) within the domain the field declares; ConfigError otherwise."""
-    from envs_mjx.physics import PRESETS, Physics, parse_options
-
-    try:
-        options = parse_options(text)
-    except ValueError as exc:
-        raise ConfigError(f"--physics: {exc}") from None
-    known = {f.name for f in dataclasses.fields(Physics)}
-    for key, value in options.items():
-        label = f"--physics {key}={value}"
-        if key == "preset":
-            if value not in PRESETS:
-                raise ConfigError(f"{label}: must be one of {', '.join(PRESETS)}")
-            continue
-        if key not in known:
-            raise ConfigError(f"--physics: unknown option {key!r}; valid: preset, {', '.join(sorted(known))}")
-        kind = domains.value_type(Physics, key)
-        text = domains.domain_of(Physics, key)
-        if kind is bool:
-            if not isinstance(value, bool):
-                raise ConfigError(f"{label}: must be true or false")
-        elif text is None:
-            raise AssertionError(f"Physics.{key} declares no domain")
-        else:
-            try:
-                domains.check(f"--physics {key}", value, text, integer=kind is int, sep="=")
-            except domains.OutOfDomain as exc:
-                raise ConfigError(str(exc)) from None
-            if kind is float:
-                options[key] = float(value)
-    return options
 
 
 def config_to_json(cfg: TrainConfig) -> dict[str, Any]:
@@ -306,41 +204,3 @@ def config_from_json(d: dict[str, Any]) -> TrainConfig:
     return TrainConfig(**kw)
 
 
-def adjustments(cfg: TrainConfig, step: int = 0) -> list[str]:
-    """One line for each valid value the run carries out otherwise than written (rounded to whole
-    iterations or chunks), for runs whose command line sets one of the options involved; `step`:
-    where the run starts (a resume's checkpoint)."""
-    default = TrainConfig()
-    n = cfg.num_envs
-    window = cfg.chunk_iterations * n  # env steps between two records
-    end = cfg.end_step
-    notes: list[tuple[tuple[str, ...], str]] = []
-    if window != cfg.chunk_steps:
-        notes.append((("chunk_steps", "num_envs"), f"--chunk-steps {cfg.chunk_steps} is not a multiple of "
-                      f"--num-envs {n}: chunks are {window:,} steps"))
-    if end != cfg.total_steps:
-        notes.append((("total_steps", "num_envs"), f"--total-steps {cfg.total_steps} is not a multiple of "
-                      f"--num-envs {n}: the run stops at {end:,} steps"))
-    for name, what in (("eval_every", "evaluations run"), ("checkpoint_every", "checkpoints are written")):
-        every = getattr(cfg, name)
-        if every and every % window:
-            due = (step // every + 1) * every
-            first = min(end, math.ceil(due / window) * window)
-            notes.append(((name, "chunk_steps", "num_envs"), f"{flag(name)} {every} is not a multiple of the "
-                          f"{window:,}-step chunk: {what} at the end of the chunk that reaches each multiple, "
-                          f"the first at {first:,}"))
-    if cfg.val_fraction > 0:
-        every = cfg.val_every
-        if not math.isclose(1.0 / every, cfg.val_fraction, rel_tol=1e-9):
-            notes.append((("val_fraction",), f"--val-fraction {cfg.val_fraction}: one iteration in {every} goes "
-                          f"to the validation buffer, a fraction of {1.0 / every:.4g}"))
-    start = max(n, math.ceil(max(cfg.update_after, cfg.batch_size) / n) * n)
-    if start != cfg.update_after:
-        notes.append((("update_after", "batch_size", "num_envs"), f"--update-after {cfg.update_after}: updates "
-                      f"start at step {start:,} (whole iterations of --num-envs {n}, and at least --batch-size "
-                      f"{cfg.batch_size} steps)"))
-    random = math.ceil(cfg.initial_steps / n) * n
-    if random != cfg.initial_steps:
-        notes.append((("initial_steps", "num_envs"), f"--initial-steps {cfg.initial_steps}: actions are random "
-                      f"for the first {random:,} steps (whole iterations of --num-envs {n})"))
-    return [text for names, text in notes if any(getattr(cfg, k) != getattr(default, k) for k in names)]

@@ -9,6 +9,13 @@ sweeps read it through here (docs/CONTRACTS.md §3).
     RUN_DIR/members/<k>/owner.json              {"process": i}: who writes member k
     RUN_DIR/checkpoints/                        orbax (opac2_jax.training.checkpoint)
 
+Several tasks trained in one program (`train.py --env A,B`) share a program folder: each task's run
+folder, laid out as above but for checkpoints, and beside them the program's own files:
+
+    PROGRAM_DIR/program.json                    the program's flags and its tasks' folders
+    PROGRAM_DIR/checkpoints/                    the one checkpoint of every task's members
+    PROGRAM_DIR/<task>/config.json ...          a run folder per task ("program": "..")
+
 Records are appended one line at a time and flushed, so a run killed mid-write leaves at most a
 torn last line. The reading rule: text after the last newline is a torn write and is ignored;
 every line before it must be a JSON object, else `RunDirError` (blank lines are skipped). Whole
@@ -28,6 +35,7 @@ import pathlib
 from typing import Any, Iterable, Mapping
 
 CONFIG = "config.json"
+PROGRAM = "program.json"  # a program of several tasks: its flags and its tasks' folders
 TIMING = "timing.json"
 MEMBERS = "members"
 CHECKPOINTS = "checkpoints"
@@ -56,6 +64,12 @@ def checkpoints_dir(run_dir: pathlib.Path) -> pathlib.Path:
 def is_run_dir(path: pathlib.Path) -> bool:
     """True where a config.json says this directory holds a run."""
     return (path / CONFIG).is_file()
+
+
+def is_program_dir(path: pathlib.Path) -> bool:
+    """True where a program.json says this directory holds several tasks' runs trained in one program
+    (each task's run folder inside it, the shared checkpoints beside them)."""
+    return (path / PROGRAM).is_file()
 
 
 # ---------------------------------------------------------------------------------- writing
@@ -145,6 +159,26 @@ def read_config(run_dir: pathlib.Path) -> dict[str, Any]:
     if not isinstance(config["members"], list) or not config["members"]:
         raise RunDirError(f"{path}: 'members' must be a non-empty list")
     return config
+
+
+def write_program(program_dir: pathlib.Path, record: Mapping[str, Any]) -> None:
+    """program.json of a packed run: {"train_config": flags, "tasks": [{"env", "dir", "members"}]}."""
+    write_json(program_dir / PROGRAM, record)
+
+
+def read_program(program_dir: pathlib.Path) -> dict[str, Any]:
+    """program.json of a packed run, checked; RunDirError with a one-line reason otherwise."""
+    path = program_dir / PROGRAM
+    try:
+        record = json.loads(path.read_text())
+    except OSError as err:
+        raise RunDirError(f"{path}: cannot be read ({err.strerror or err})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise RunDirError(f"{path}: invalid JSON") from None
+    if not isinstance(record, dict) or not isinstance(record.get("train_config"), dict) \
+            or not isinstance(record.get("tasks"), list):
+        raise RunDirError(f"{path}: expected train_config and tasks")
+    return record
 
 
 def read_timing(run_dir: pathlib.Path) -> dict[str, Any] | None:
@@ -296,3 +330,38 @@ class RunWriter:
         if self._tb is not None:
             for w in self._tb:
                 w.close()
+
+
+class ProgramWriter:
+    """The record files of a program's members, each in its task's run folder: the members of task j
+    are a block of the program's member axis, written under their task-local index."""
+
+    def __init__(self, tasks: Iterable[tuple[pathlib.Path, Iterable[tuple[int, int]]]], owned: Iterable[int],
+                 tensorboard: bool = False, process: int = 0):
+        held = set(owned)
+        self._writers: list[tuple[RunWriter, int]] = []  # (writer, how many of the owned rows it takes)
+        for run_dir, members in tasks:
+            local = [k for g, k in members if g in held]
+            if local:
+                self._writers.append((RunWriter(run_dir, local, tensorboard=tensorboard, process=process), len(local)))
+
+    def write(self, kind: str, step: int, per_member: Iterable[Mapping[str, Any]]) -> None:
+        """One record per owned member, in program order."""
+        rows = list(per_member)
+        for writer, n in self._writers:
+            writer.write(kind, step, rows[:n])
+            rows = rows[n:]
+
+    def trim(self, max_step: int) -> None:
+        for writer, _ in self._writers:
+            writer.trim(max_step)
+
+    def trim_eval(self, max_step: int) -> None:
+        """Cut the evaluation records alone (a stopped run's final evaluation, off the schedule)."""
+        for writer, _ in self._writers:
+            for f in writer.eval:
+                f.trim(max_step)
+
+    def close(self) -> None:
+        for writer, _ in self._writers:
+            writer.close()

@@ -112,21 +112,34 @@ def _best_of(fn, repeats: int = 3) -> float:
     return best
 
 
+def _build(cfg_kw: dict) -> tuple:
+    """The trainer, its initial state and loop spec as train.py builds them, from this checkout's
+    run plan or, in an older checkout (BASE), from its setup module."""
+    try:
+        from opac2_jax.run import build, plan
+        from opac2_jax.run.flags import TrainConfig
+    except ImportError:
+        from envs_mjx.physics import parse_options  # envs_mjx parses --physics itself in every version
+        from opac2_jax import setup
+        from opac2_jax.config import TrainConfig
+        from opac2_jax.loop import Trainer
+
+        cfg = TrainConfig(**cfg_kw)
+        algo, algo_config, member_list, hparams = setup.build_algorithm(cfg)
+        env = setup.make_env(cfg.env, parse_options(cfg.physics), setup.worlds_per_call(cfg, len(member_list)))
+        spec = setup.loop_spec(cfg)
+        trainer = Trainer(env, algo, algo_config, spec)
+        return trainer, trainer.init(*setup.init_inputs(member_list, hparams)), spec
+    run = plan.resolve(TrainConfig(**cfg_kw), check_run_dir=False)
+    trainer = build.trainer(run, build.task_envs(run))
+    return trainer, build.initial_state(run, trainer), run.loop
+
+
 def profile(env_name: str, algo_name: str, members: int, num_envs: int, iterations: int, physics: str,
             trace_dir: pathlib.Path | None, **settings: int) -> dict:
     """One row: the loop's ms per iteration, the update and the sim alone, and the breakdown."""
-    from envs_mjx.physics import parse_options
-    from opac2_jax.run import build as setup
-    from opac2_jax.run.flags import TrainConfig
-    from opac2_jax.training.loop import Trainer
-
-    cfg = TrainConfig(algo=algo_name, env=env_name, num_seeds=members, num_envs=num_envs, physics=physics, **settings)
-    algo, algo_config, member_list, hparams = setup.build_algorithm(cfg)
-    # envs_mjx parses the --physics string itself, so the study also runs against older versions (BASE)
-    env = setup.make_env(cfg.env, parse_options(cfg.physics), setup.worlds_per_call(cfg, len(member_list)))
-    spec = setup.loop_spec(cfg)
-    trainer = Trainer(env, algo, algo_config, spec)
-    state = trainer.init(*setup.init_inputs(member_list, hparams))
+    cfg_kw = dict(algo=algo_name, env=env_name, num_seeds=members, num_envs=num_envs, physics=physics, **settings)
+    trainer, state, spec = _build(cfg_kw)
     iterations = min(iterations, spec.chunk_iterations)
     t = time.perf_counter()
     program = trainer.iterations.lower(state, np.int32(0)).compile()

@@ -6,7 +6,8 @@ import pytest
 
 from opac2_jax import algos
 from opac2_jax.algos import ALGORITHMS, Algorithm, opac2, sac, td3
-from opac2_jax.run.flags import ConfigError, TrainConfig, validate
+from opac2_jax.run.checks import validate
+from opac2_jax.run.flags import ConfigError, TrainConfig
 
 MODULES = {"opac2": opac2, "sac": sac, "td3": td3}
 FUNCTIONS = ("init", "update", "act", "q_estimate", "td_error", "reset_networks")

@@ -22,18 +22,14 @@ assert run_train("--resume", f"{out}/part", "--total-steps", "500", "--no-progre
 assert run_train(*args, "--total-steps", "250", "--devices", "3", "--out", f"{out}/bad") == 2
 
 # Where the arrays live: every member leaf split along the mesh, one member per device.
-from opac2_jax.run import folder as rundir
-from opac2_jax.run import build as setup
-from opac2_jax.run.flags import config_from_json
-from opac2_jax.training.loop import LoopSpec, Trainer
+from opac2_jax.run import build, plan
 
-cfg = config_from_json(rundir.read_config(pathlib.Path(out) / "four")["train_config"])
-algo, algo_config, members, hparams = setup.build_algorithm(cfg)
-spec = LoopSpec(num_envs=5, utd=1, batch_size=64, buffer_size=5000, val_buffer_size=500, val_every=20,
-                initial_steps=0, update_after=0, chunk_iterations=2)
-trainer = Trainer(setup.make_env(cfg.env, {}), algo, algo_config, spec)
+run = plan.from_run_dir(pathlib.Path(out) / "four")
+trainer = build.trainer(run, build.task_envs(run), num_envs=5, utd=1, batch_size=64, buffer_size=5000,
+                        val_buffer_size=500, val_every=20, initial_steps=0, update_after=0, chunk_iterations=2)
 mesh = make_mesh("4", 4)
-state = init_state(trainer, *setup.init_inputs(members, hparams), mesh)  # as train.py builds it
+inputs = build.init_inputs([m.seed for m in run.members], build.member_hparams(trainer.algo, run.members))
+state = init_state(trainer, *inputs, mesh)  # as train.py builds it
 state, _ = trainer.chunk(state)
 placed = []
 for leaf in jax.tree.leaves(state.members):

@@ -7,18 +7,17 @@ import pathlib
 import numpy as np
 import pytest
 
-from opac2_jax.run import flags as config
-from opac2_jax.run import console
+from opac2_jax.run import checks, console, plan
 from opac2_jax.run import folder as rundir
-from opac2_jax.run import build as setup
 from opac2_jax.run.flags import HPARAM_FLAGS, TrainConfig, config_to_json
 from opac2_jax.training import loop
 
 
 def _record(cfg: TrainConfig, physics: dict | None = None) -> dict:
-    _, algo_config, members, _ = setup.build_algorithm(cfg)
-    return rundir.config_record(config_to_json(cfg), physics or {}, algo_config, members, devices=1, processes=1,
-                                device="cpu", matmul_precision="highest")
+    task = plan.resolve(cfg, check_run_dir=False).tasks[0]
+    return rundir.config_record(config_to_json(cfg), physics or {}, task.algo_config,
+                                [m.record() for m in task.members], devices=1, processes=1, device="cpu",
+                                matmul_precision="highest")
 
 
 @pytest.mark.parametrize("algo", ["opac2", "sac", "td3"])
@@ -44,7 +43,7 @@ def test_opac2_switches_print_as_used():
 
 def test_physics_overrides_and_the_printed_table(capsys):
     cfg = TrainConfig(algo="sac", env="PointGoal2", physics="timestep=0.004")
-    record = _record(cfg, config.physics_options(cfg.physics))
+    record = _record(cfg, checks.physics_options(cfg.physics))
     assert dict(console.config_rows(record, pathlib.Path("r")))["physics"] == "timestep=0.004"
     console.print_config(record, pathlib.Path("r"))
     out = capsys.readouterr().out

@@ -131,11 +131,11 @@ def test_comma_lists_are_checked_value_by_value():
 
 
 def test_target_entropy_nan_means_unset():
-    from opac2_jax.run import build as setup
+    from opac2_jax.run import plan
 
     cfg = train.check(["--algo", "sac", "--env", "ToyPointGoal", "--target-entropy", "nan,-1"])
-    _, _, members, _ = setup.build_algorithm(cfg)
-    assert [m["hparams"]["target_entropy"] for m in members] == [None, -1.0]  # None: -|A| at init
+    members = plan.resolve(cfg, check_run_dir=False).members
+    assert [m.hparams["target_entropy"] for m in members] == [None, -1.0]  # None: -|A| at init
 
 
 def test_resume_overrides_are_checked(tmp_path):
@@ -167,7 +167,7 @@ def test_train_py_exits_2_with_one_line_and_no_directory(tmp_path, args, shown):
 
 
 def test_adjusted_values_are_said_at_start():
-    from opac2_jax.run.flags import adjustments
+    from opac2_jax.run.notes import adjustments
 
     assert adjustments(TrainConfig()) == []  # the defaults' own rounding is not reported
     notes = adjustments(TrainConfig(checkpoint_every=4000, val_fraction=0.3))

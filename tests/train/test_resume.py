@@ -58,7 +58,7 @@ def test_a_restored_state_runs_the_fresh_states_programs(tmp_path):
     spec = LoopSpec(num_envs=2, utd=1, batch_size=16, buffer_size=64, val_buffer_size=8, val_every=4,
                     initial_steps=0, update_after=0, chunk_iterations=2)
     trainer = Trainer(ToyPointGoal(), sac, sac.Config(hidden=(8,)), spec)
-    keys, hparams = init_inputs([{"seed": 0}, {"seed": 1}], [sac.HParams()] * 2)
+    keys, hparams = init_inputs([0, 1], [sac.HParams()] * 2)
     fresh = trainer.init(keys, hparams)
     state, _ = trainer.chunk(fresh)
     ckpt = Checkpointer(tmp_path, keep=1, with_buffers=True)

@@ -1,0 +1,271 @@
+"""The one resolved plan between the command line and the device.
+
+`resolve(flags)` turns parsed flags (or a resumed run's saved config, or a sweep row) into a frozen
+`RunPlan`: the algorithm and its config per task, the members as typed records that carry their
+task, the loop, evaluation and checkpoint specs, the physics and the run folders. Every domain check
+and every start-up note is made here, once; nothing below the plan reads `TrainConfig`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import time
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from opac2_jax.run import checks, notes
+from opac2_jax.run import folder as rundir
+from opac2_jax.run.flags import ConfigError, TrainConfig, config_from_json, config_to_json
+
+# Settings that may differ between a run and its resume.
+RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
+             "distributed", "first_chunk_timeout"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    """One vmapped learner: a task, a seed and one value of each hyperparameter."""
+
+    index: int  # position on the program's member axis
+    task: str
+    local: int  # its index in its task's run folder (members/<local>/)
+    seed: int
+    label: str
+    overrides: Mapping[str, float]  # the comma-list values it takes
+    hparams: Mapping[str, float | None]  # every resolved value (None: derived at init, e.g. -|A|)
+
+    def record(self) -> dict[str, Any]:
+        """Its entry in config.json's "members" (the run-folder format, docs/CONTRACTS.md §3)."""
+        return {"index": self.local, "seed": self.seed, "label": self.label, "overrides": dict(self.overrides),
+                "hparams": dict(self.hparams)}
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskPlan:
+    """One task of the program: its env, physics, algorithm config, members and run folder."""
+
+    env: str
+    physics: Mapping[str, Any]
+    algo_config: Any
+    members: tuple[Member, ...]
+    run_dir: pathlib.Path
+    flags: Mapping[str, Any]  # config.json's "train_config": the run's flags as a single-task run of it
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalSpec:
+    """When and how members are evaluated (0: never, but for none)."""
+
+    every: int
+    episodes: int
+    q_error_horizon: int
+    batch_size: int
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointSpec:
+    every: int  # env steps per member between checkpoints (0: none)
+    keep: int
+    buffers: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class RunPlan:
+    """Everything a run does, resolved: what train.py's flags mean for the device and the folder."""
+
+    algo: str
+    tasks: tuple[TaskPlan, ...]
+    loop: Any  # training.loop.LoopSpec
+    evaluation: EvalSpec
+    checkpoints: CheckpointSpec
+    run_dir: pathlib.Path  # the program's folder: the task's own for one task, the tasks' parent for several
+    resume: bool
+    overwrite: bool
+    seed: int
+    end_step: int  # --total-steps rounded up to whole iterations
+    chunk_steps: int  # env steps per member between two records
+    devices: str
+    distributed: str
+    matmul_precision: str
+    progress: bool
+    tensorboard: bool
+    drop_diverged: bool
+    first_chunk_timeout: float
+    flags: Mapping[str, Any]  # the resolved flags of the whole program, as config.json stores them
+    notes: tuple[str, ...]  # start-up notes for a fresh run (a resume recomputes them at its step)
+
+    @property
+    def members(self) -> tuple[Member, ...]:
+        """All members in program order: the tasks' blocks one after another."""
+        return tuple(m for t in self.tasks for m in t.members)
+
+    @property
+    def packed(self) -> bool:
+        return len(self.tasks) > 1
+
+    @property
+    def num_envs(self) -> int:
+        return self.loop.num_envs
+
+    def worlds_per_call(self, task: TaskPlan) -> int:
+        """Envs stepped by a task's largest vmapped call: its training block (members × num_envs) or
+        its evaluation (members × 2 × eval_episodes, stochastic and mean-action side by side)."""
+        return len(task.members) * max(self.loop.num_envs, 2 * self.evaluation.episodes)
+
+    def notes_at(self, step: int) -> list[str]:
+        """The start-up notes of a run that starts at `step` (a resume's checkpoint)."""
+        return notes.adjustments(config_from_json(dict(self.flags)), step)
+
+
+def _frozen(d: Mapping[str, Any]) -> Mapping[str, Any]:
+    return MappingProxyType(dict(d))
+
+
+def _saved_flags(run_dir: pathlib.Path) -> TrainConfig:
+    """The flags a run folder was trained with (a packed run's program folder, or a run's own)."""
+    try:
+        record = rundir.read_program(run_dir) if rundir.is_program_dir(run_dir) else rundir.read_config(run_dir)
+        return config_from_json(record["train_config"])
+    except rundir.RunDirError as exc:
+        raise ConfigError(f"--resume: {exc}")
+    except (KeyError, TypeError) as exc:
+        raise ConfigError(f"--resume {run_dir}: config.json is unreadable ({type(exc).__name__})")
+
+
+def merge_resume(cli: TrainConfig) -> TrainConfig:
+    """The saved flags of --resume's folder, with only the settings that may change taken from the
+    command line; ConfigError for any other flag that contradicts the saved run."""
+    run_dir = cli.resume
+    saved = _saved_flags(run_dir)
+    default = TrainConfig()
+    for f in {f.name for f in dataclasses.fields(TrainConfig)} - RESUMABLE:
+        given, kept = getattr(cli, f), getattr(saved, f)
+        if given != getattr(default, f) and given != kept:
+            raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
+    return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
+                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
+                               first_chunk_timeout=cli.first_chunk_timeout,
+                               # the saved topology unless the command line names another
+                               devices=cli.devices if cli.devices != default.devices else saved.devices,
+                               distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
+                               total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
+
+
+def checked_flags(cli: TrainConfig) -> TrainConfig:
+    """The flags a command line runs (the saved ones for --resume), every value within its domain."""
+    if cli.resume is not None:
+        checks.check_domains(cli)  # the command line's own values, before the resume merges them
+    cfg = merge_resume(cli) if cli.resume is not None else cli
+    checks.validate(cfg)
+    return cfg
+
+
+def _program_dir(cfg: TrainConfig, names: tuple[str, ...]) -> pathlib.Path:
+    if cfg.out is not None:
+        return cfg.out
+    env = names[0] if len(names) == 1 else "+".join(names)
+    return pathlib.Path("runs") / f"{env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def check_folder(run_dir: pathlib.Path, resume: bool, overwrite: bool) -> None:
+    """Refuse to clobber a run: a fresh run needs an empty (or absent) folder, or --overwrite of a
+    run folder; a resume needs its checkpoints."""
+    if resume:
+        if not rundir.checkpoints_dir(run_dir).exists():
+            raise ConfigError(f"--resume {run_dir}: no checkpoints directory")
+        return
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if not overwrite:
+            raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
+        if not (rundir.is_run_dir(run_dir) or rundir.is_program_dir(run_dir)):
+            raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
+
+
+def _members(cfg: TrainConfig, task: str, first: int, algo: Any, base: Mapping[str, float]) -> tuple[Member, ...]:
+    """A task's members: hyperparameter combinations × seeds, combinations outermost."""
+    import jax.numpy as jnp
+
+    out = []
+    for combo in cfg.members_per_seed():
+        values = {**base, **combo}
+        unknown = [k for k in values if k not in algo.hparam_fields()]
+        if unknown:
+            raise ConfigError(f"{cfg.algo} has no hyperparameter {unknown[0]!r}")
+        hp = algo.HParams().replace(**{k: jnp.float32(v) for k, v in values.items()})
+        resolved = {f.name: (None if math.isnan(float(getattr(hp, f.name))) else float(getattr(hp, f.name)))
+                    for f in dataclasses.fields(hp)}
+        for s in range(cfg.num_seeds):
+            seed = cfg.seed + s
+            label = " ".join([f"seed={seed}"] + [f"{k}={v:g}" for k, v in sorted(combo.items())])
+            out.append(Member(index=first + len(out), task=task, local=len(out), seed=seed, label=label,
+                              overrides=_frozen(combo), hparams=_frozen(resolved)))
+    return tuple(out)
+
+
+def _algo_config(cfg: TrainConfig, task: str, algo: Any) -> Any:
+    """The learner's static config for `task`: train.py's switches and the paper's per-env choices."""
+    from opac2_jax.algos import paper_defaults
+
+    static: dict[str, Any] = {"batch_size": cfg.batch_size}
+    static.update({k: getattr(cfg, k) for k in algo.options if getattr(cfg, k) is not None})
+    if cfg.algo == "opac2" and cfg.variant != "original_sac":  # original SAC keeps its own state-dependent σ
+        static["state_dependent_std"] = paper_defaults.opac2_state_dependent_std(task)
+    return algo.Config(**{k: v for k, v in static.items() if k in algo.config_fields()})
+
+
+def loop_spec(cfg: TrainConfig, **overrides: Any) -> Any:
+    """The loop's static shape for `cfg`: chunks of chunk_steps // num_envs iterations, every
+    round(1 / val_fraction)-th iteration to the validation buffer; `overrides` replace fields."""
+    from opac2_jax.training.loop import LoopSpec
+
+    spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
+                    val_buffer_size=cfg.val_buffer_size, val_every=cfg.val_every, initial_steps=cfg.initial_steps,
+                    update_after=cfg.update_after, chunk_iterations=cfg.chunk_iterations,
+                    reset_every=cfg.reset_every)
+    return dataclasses.replace(spec, **overrides)
+
+
+def resolve(cli: TrainConfig, check_run_dir: bool = True) -> RunPlan:
+    """The plan of a command line (the saved run's for --resume); ConfigError before anything is
+    built or written. `check_run_dir=False` skips the folder checks (rebuilding a trained run)."""
+    from opac2_jax import algos
+    from opac2_jax.algos import paper_defaults
+
+    cfg = checked_flags(cli)
+    physics = checks.physics_options(cfg.physics)
+    names = checks.task_names(cfg)
+    algo = algos.get(cfg.algo)
+    program_dir = _program_dir(cfg, names)
+    if check_run_dir:
+        check_folder(program_dir, cfg.resume is not None, cfg.overwrite)
+    tasks = []
+    for name in names:
+        base = {"lr": paper_defaults.learning_rate(name), "beta": paper_defaults.BETA[name]}
+        first = sum(len(t.members) for t in tasks)
+        run_dir = program_dir if len(names) == 1 else program_dir / name
+        tasks.append(TaskPlan(env=name, physics=_frozen(physics), algo_config=_algo_config(cfg, name, algo),
+                              members=_members(cfg, name, first, algo, base), run_dir=run_dir,
+                              flags=_frozen(config_to_json(dataclasses.replace(
+                                  cfg, env=name, resume=None, out=cfg.out if len(names) == 1 else run_dir)))))
+    return RunPlan(
+        algo=cfg.algo, tasks=tuple(tasks), loop=loop_spec(cfg),
+        evaluation=EvalSpec(cfg.eval_every, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size),
+        checkpoints=CheckpointSpec(cfg.checkpoint_every, cfg.keep_checkpoints, cfg.buffer_checkpoint),
+        run_dir=program_dir, resume=cfg.resume is not None, overwrite=cfg.overwrite, seed=cfg.seed,
+        end_step=cfg.end_step, chunk_steps=cfg.chunk_iterations * cfg.num_envs, devices=cfg.devices,
+        distributed=cfg.distributed, matmul_precision=cfg.matmul_precision, progress=cfg.progress,
+        tensorboard=cfg.tensorboard, drop_diverged=cfg.drop_diverged, first_chunk_timeout=cfg.first_chunk_timeout,
+        flags=_frozen(config_to_json(dataclasses.replace(cfg, resume=None))),
+        notes=tuple(notes.adjustments(cfg, 0)))
+
+
+def from_run_dir(run_dir: pathlib.Path) -> RunPlan:
+    """The plan a trained run folder was made with (config.json's flags, its folder as --out)."""
+    try:
+        record = rundir.read_program(run_dir) if rundir.is_program_dir(run_dir) else rundir.read_config(run_dir)
+        cfg = config_from_json(record["train_config"])
+    except (rundir.RunDirError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{run_dir}: config.json cannot be read ({exc})")
+    return resolve(dataclasses.replace(cfg, out=run_dir, resume=None, overwrite=False), check_run_dir=False)
