@@ -22,7 +22,9 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from opac2_jax.run import folder as rundir
-from opac2_jax.run.flags import ConfigError, TrainConfig, validate
+from opac2_jax.run import lock
+from opac2_jax.run.checks import validate
+from opac2_jax.run.flags import ConfigError, TrainConfig
 from sweeps import estimate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run from a checkout
@@ -102,11 +104,13 @@ def shard(runs: list[Run], spec: str | None) -> list[Run]:
 
 
 def status(run_dir: pathlib.Path, total_steps: int) -> str:
-    """'done', 'partial' (resumable) or 'new'."""
+    """'busy' (another live train.py writes it), 'done', 'partial' (resumable) or 'new'."""
+    if lock.holder(run_dir) is not None:
+        return "busy"
     timing = rundir.read_timing(run_dir)
     if timing is not None and timing.get("steps", 0) >= total_steps:
         return "done"
-    if rundir.is_run_dir(run_dir) and rundir.checkpoints_dir(run_dir).exists():
+    if rundir.is_run_dir(run_dir) and rundir.last_checkpoint(run_dir) is not None:
         return "partial"
     return "new"
 
@@ -142,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: no finished runs under {root}", file=sys.stderr)
             return 2
         out = root / "_figure"
-        for mod in ("opac2_jax.report.analysis", "opac2_jax.plot"):
+        for mod in ("opac2_jax.analysis", "opac2_jax.plot"):
             rc = subprocess.call([sys.executable, "-m", mod, *dirs, "--out", str(out)])
             if rc:
                 return rc
@@ -157,6 +161,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for r in runs:
         run_dir = root / r.name
+        holder = lock.holder(run_dir)
+        if holder is not None:  # another shard or a second launch trains it now
+            print(f"skip (being written by {holder.describe()}): {r.name}", flush=True)
+            continue
         st = status(run_dir, TrainConfig(**r.settings).total_steps)
         if st == "done":
             print(f"skip (done): {r.name}")

@@ -33,6 +33,7 @@ from typing import Any, Optional
 LOCK = "writer.lock"
 HEARTBEAT_S = 5.0  # how often a holder rewrites its heartbeat
 STALE_S = 3 * HEARTBEAT_S  # a record of another host whose heartbeat stays still this long is stale
+_BUSY_TRIES = 5  # flock attempts before a held lock counts as held by a writer
 # flock errors that mean "this filesystem has no (working) locks", not "someone holds it"
 _NO_LOCKS = {errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL}
 
@@ -96,7 +97,7 @@ class Owner:
 
     @classmethod
     def me(cls, process: int) -> "Owner":
-        now = time.time()
+        now = round(time.time(), 3)  # as the record stores it, so a record read back equals its holder's
         return cls(socket.gethostname(), os.getpid(), now, now, _boot_id(), _start_ticks(os.getpid()), process)
 
     @classmethod
@@ -143,7 +144,7 @@ class Lock:
         self.path, self.owner, self._fd = path, owner, fd
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
-        self._size = 0
+        self._size = os.fstat(fd).st_size  # a dead holder's record may be longer than ours
         self._write(owner)
 
     @property
@@ -169,7 +170,7 @@ class Lock:
     def _beat(self) -> None:
         while not self._stop.wait(HEARTBEAT_S):
             try:
-                self._write(dataclasses.replace(self.owner, alive=time.time()))
+                self._write(dataclasses.replace(self.owner, alive=round(time.time(), 3)))
             except OSError:
                 pass  # a full or vanished folder: the run itself reports it
 
@@ -236,12 +237,17 @@ def _live(path: pathlib.Path, owner: Owner) -> bool:
 
 def _open_locked(path: pathlib.Path) -> tuple[int, bool]:
     """The lock file, opened and flocked: (fd, whether an OS lock is held); Busy if it is held."""
+    tries = 0
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             locked = _os_lock(fd)
         except BlockingIOError:
             os.close(fd)
+            tries += 1
+            if tries < _BUSY_TRIES:  # perhaps only `holder` looking, for a moment
+                time.sleep(0.05)
+                continue
             raise Busy(path, read_owner(path)) from None
         except BaseException:
             os.close(fd)

@@ -1,9 +1,11 @@
-"""What train.py refuses from the run folder alone, and the folder's lock: before JAX is imported.
+"""What train.py refuses from the flags and the run folders alone, and the folders' locks: all of it
+before JAX is imported.
 
-`claim_folder(cfg)` chooses the run directory, locks it for this process (`opac2_jax.run.lock`)
-and refuses, in one line (ConfigError, exit 2) and within a second, a folder that holds files
-(fresh runs without --overwrite), holds no complete checkpoint (--resume), or that another live
-run writes. Needs neither JAX nor MuJoCo.
+`claim(cli)` checks the flags as far as no registry is needed (domains, plain contradictions; for
+--resume the saved run's), chooses the program folder, locks it and every task's run folder for
+this process (`opac2_jax.run.lock`) and refuses, in one line (ConfigError, exit 2) and within a
+second, a fresh run's folder that holds files (without --overwrite), a resume without a complete
+checkpoint, and a folder that another live run writes. Needs neither JAX nor MuJoCo.
 """
 
 from __future__ import annotations
@@ -11,28 +13,12 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import shutil
-import time
 from typing import Optional
 
-from opac2_jax.run import folder as rundir
 from opac2_jax.run import lock
+from opac2_jax.run import plan as plan_lib
 from opac2_jax.run.flags import ConfigError, TrainConfig
 from opac2_jax.training.distributed import process_index_from_env
-
-
-def default_run_dir(cfg: TrainConfig) -> pathlib.Path:
-    """--out, else runs/<env>__<algo>__<time>."""
-    return cfg.out or pathlib.Path("runs") / f"{cfg.env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def check_fresh(run_dir: pathlib.Path, overwrite: bool) -> None:
-    """A fresh run starts in an empty or missing folder (lock files aside), or with --overwrite in
-    a run directory."""
-    if rundir.contents(run_dir):
-        if not overwrite:
-            raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
-        if not rundir.is_run_dir(run_dir):
-            raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
 
 
 def _first_missing(path: pathlib.Path) -> Optional[pathlib.Path]:
@@ -45,28 +31,37 @@ def _first_missing(path: pathlib.Path) -> Optional[pathlib.Path]:
     return missing
 
 
-@dataclasses.dataclass
-class RunFolder:
-    """The run directory this process writes, with its lock (None until the process index is
-    known, where only jax.distributed can tell it)."""
+def _lock(run_dir: pathlib.Path, process: int) -> lock.Lock:
+    try:
+        return lock.claim(run_dir, process)
+    except lock.Busy as exc:
+        raise ConfigError(str(exc)) from None
+    except OSError as exc:
+        raise ConfigError(f"--out {run_dir} is not writable: {exc.strerror or exc}") from None
 
-    run_dir: pathlib.Path
+
+@dataclasses.dataclass
+class Claim:
+    """The folders this process writes (the program folder first, then each task's where they
+    differ) with their locks, none until the process index is known (`confirm`)."""
+
+    run_dir: pathlib.Path  # the program folder (a single task's own run folder)
+    folders: tuple[pathlib.Path, ...]
     created: Optional[pathlib.Path]  # the outermost directory this run created, if any
-    held: Optional[lock.Lock]
+    held: list[lock.Lock] = dataclasses.field(default_factory=list)
 
     def confirm(self, process: int) -> None:
-        """Hold the lock of jax.distributed process `process` (claimed before JAX where the
-        environment named the index; claimed now otherwise)."""
-        if self.held is not None and self.held.process == process:
+        """Hold the locks of jax.distributed process `process` (taken before JAX where the
+        environment named the index, now otherwise), the program folder's first."""
+        if self.held and self.held[0].process == process:
             return
-        if self.held is not None:
-            self.held.release()
-            self.held = None
-        self.held = _claim(self.run_dir, process)
+        self.release()
+        for folder in self.folders:
+            self.held.append(_lock(folder, process))
 
     def refused(self) -> None:
-        """The run is refused before training: remove the directories it created, as far as
-        nothing else has come into them meanwhile."""
+        """The run is refused before training: release, then remove the directories it created, as
+        far as nothing else has come into them meanwhile."""
         self.release()
         if self.created is None:
             return
@@ -80,44 +75,33 @@ class RunFolder:
                 break  # not empty (another run's), or gone
 
     def release(self) -> None:
-        if self.held is not None:
-            self.held.release()
-            self.held = None
+        while self.held:
+            self.held.pop().release()
 
 
-def _claim(run_dir: pathlib.Path, process: int) -> lock.Lock:
-    try:
-        return lock.claim(run_dir, process)
-    except lock.Busy as exc:
-        raise ConfigError(str(exc)) from None
-    except OSError as exc:
-        raise ConfigError(f"--out {run_dir} is not writable: {exc.strerror or exc}") from None
-
-
-def claim_folder(cfg: TrainConfig) -> RunFolder:
-    """The run directory of `cfg`, locked for this process and checked; ConfigError otherwise,
-    with nothing created or changed."""
-    process = process_index_from_env(cfg.distributed)
-    if cfg.resume is not None:
-        run_dir = cfg.resume
-        try:
-            rundir.read_config(run_dir)
-        except rundir.RunDirError as exc:
-            raise ConfigError(f"--resume: {exc}") from None
-        folder = RunFolder(run_dir, None, None if process is None else _claim(run_dir, process))
-        if rundir.last_checkpoint(run_dir) is None:
-            folder.release()
-            raise ConfigError(f"--resume {run_dir}: no complete checkpoint in {rundir.checkpoints_dir(run_dir)}")
-        return folder
-    run_dir = default_run_dir(cfg)
+def claim(cli: TrainConfig) -> Claim:
+    """The checked flags' folders, locked for this process where the environment names its index
+    (else at `Claim.confirm`); ConfigError otherwise, with nothing created or changed."""
+    if cli.resume is not None and cli.resume.is_dir():
+        busy = lock.holder(cli.resume)  # said first: a live run's folder may lack its config.json yet
+        if busy is not None:
+            raise ConfigError(str(lock.Busy(cli.resume / lock.lock_name(busy.process), busy)))
+    cfg = plan_lib.plain_flags(cli)
+    resume = cfg.resume is not None
+    run_dir = plan_lib.program_dir(cfg)
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError(f"--out {run_dir} is not writable: it is a file")
-    folder = RunFolder(run_dir, _first_missing(run_dir), None)
+    folders = tuple(dict.fromkeys([run_dir, *plan_lib.task_dirs(cfg, run_dir)]))
+    claimed = Claim(run_dir, folders, None if resume else _first_missing(run_dir))
+    process = process_index_from_env(cfg.distributed)
     try:
-        if process is not None:  # else locked once jax.distributed names this process
-            folder.held = _claim(run_dir, process)
-        check_fresh(run_dir, cfg.overwrite)
+        if process is not None:
+            claimed.held.append(_lock(run_dir, process))
+        # checked under the program folder's lock, before the task folders (created by their locks)
+        plan_lib.check_folder(run_dir, resume, cfg.overwrite)
+        for folder in folders[1:] if process is not None else ():
+            claimed.held.append(_lock(folder, process))
     except ConfigError:
-        folder.refused()
+        claimed.refused()
         raise
-    return folder
+    return claimed

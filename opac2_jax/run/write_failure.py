@@ -13,6 +13,10 @@ import re
 from typing import Optional
 
 EXIT_CODE = 5
+# The errors of a write that the run folder's state explains: no space or quota, a read-only,
+# unwritable or vanished folder, a failing disk.
+WRITE_ERRORS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM, errno.ENOENT,
+                          errno.EIO, errno.ESTALE})
 DEBUG_ENV = "OPAC2_JAX_DEBUG"
 # tensorstore (under orbax) reports an OS error inside a ValueError's text
 _OS_ERROR_CODE = re.compile(r"os_error_code='?(\d+)")
