@@ -37,7 +37,7 @@ def _lock(run_dir: pathlib.Path, process: int) -> lock.Lock:
     except lock.Busy as exc:
         raise ConfigError(str(exc)) from None
     except OSError as exc:
-        raise ConfigError(f"--out {run_dir} is not writable: {exc.strerror or exc}") from None
+        raise ConfigError(f"{run_dir} is not writable: {exc.strerror or exc}") from None
 
 
 @dataclasses.dataclass

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import pathlib
+import subprocess
+import sys
+import time
 
 import jax
 import pytest
@@ -31,6 +35,16 @@ TOY_GROUP = pytest.mark.xdist_group("toy-trainer")
 
 NONDETERMINISTIC = ("time", "perf/env_steps_per_s", "perf/updates_per_s")
 
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+HEAVY = ("jax", "jaxlib", "mujoco", "orbax.checkpoint", "flax", "optax")
+# train.py's main in a fresh interpreter: its exit code and the heavy modules it imported.
+_REFUSE = """
+import json, sys
+import train
+rc = train.main(sys.argv[1:])
+print(json.dumps({"rc": rc, "heavy": [m for m in %r if m in sys.modules]}))
+""" % (HEAVY,)
+
 
 def run_train(*args: str) -> int:
     """train.py's main in this process, lowering its programs as a fresh train.py process does.
@@ -41,6 +55,26 @@ def run_train(*args: str) -> int:
     process, load what another run of the same configuration compiled."""
     jax.clear_caches()
     return train.main(list(args))
+
+
+def python(code: str, *args: str) -> subprocess.Popen:
+    """`python -c code args` from the repository root, its output piped."""
+    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=ROOT, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def refused(*args: str) -> tuple[str, float]:
+    """train.py's one-line refusal (exit 2) of `args` in a fresh process, which must not have
+    imported JAX or MuJoCo, and how long that process took."""
+    t = time.monotonic()
+    out, err = python(_REFUSE, *args).communicate(timeout=120)
+    took = time.monotonic() - t
+    result = json.loads(out.strip().splitlines()[-1])
+    lines = err.strip().splitlines()
+    assert result["rc"] == 2 and len(lines) == 1 and lines[0].startswith("error: "), (result, err)
+    assert result["heavy"] == [], f"imported before refusing: {result['heavy']}"
+    return lines[0], took
 
 
 def records(run_dir: pathlib.Path, member: int = 0, kind: str = "metrics") -> list[dict]:

@@ -17,42 +17,14 @@ import pytest
 
 from opac2_jax.run import lock, preflight
 from opac2_jax.run.flags import ConfigError, TrainConfig, config_to_json
-from tests.train._util import TOY, TOY_GROUP, run_train
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-HEAVY = ("jax", "jaxlib", "mujoco", "orbax.checkpoint", "flax", "optax")
-# A refusal of train.py in a fresh interpreter: its exit code, its stderr and the heavy modules it imported.
-_REFUSE = """
-import json, sys
-import train
-rc = train.main(sys.argv[1:])
-print(json.dumps({"rc": rc, "heavy": [m for m in %r if m in sys.modules]}))
-""" % (HEAVY,)
-
-
-def _python(code: str, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=ROOT, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT), "PYTHONUNBUFFERED": "1"},
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-
-
-def _refused(*args: str) -> tuple[str, float]:
-    """train.py's one-line refusal of `args` and how long the whole process took."""
-    t = time.monotonic()
-    out, err = _python(_REFUSE, *args).communicate(timeout=120)
-    took = time.monotonic() - t
-    result = json.loads(out.strip().splitlines()[-1])
-    lines = err.strip().splitlines()
-    assert result["rc"] == 2 and len(lines) == 1 and lines[0].startswith("error: "), (result, err)
-    assert result["heavy"] == [], f"imported before refusing: {result['heavy']}"
-    return lines[0], took
+from tests.train._util import ROOT, TOY, TOY_GROUP, python, refused, run_train
 
 
 def _holder(run_dir: pathlib.Path) -> subprocess.Popen:
     """A live process holding the lock of `run_dir` until killed."""
-    proc = _python("import pathlib, sys, time\nfrom opac2_jax.run import lock\n"
-                   "lock.claim(pathlib.Path(sys.argv[1]))\nprint('held', flush=True)\ntime.sleep(600)\n",
-                   str(run_dir))
+    proc = python("import pathlib, sys, time\nfrom opac2_jax.run import lock\n"
+                  "lock.claim(pathlib.Path(sys.argv[1]))\nprint('held', flush=True)\ntime.sleep(600)\n",
+                  str(run_dir))
     assert proc.stdout.readline().strip() == "held", proc.stderr.read()
     return proc
 
@@ -80,8 +52,8 @@ def test_a_second_claim_is_refused_naming_the_holder(tmp_path):
 
 
 def test_a_dead_processs_lock_is_taken_over(tmp_path, capsys):
-    dead = _python("import os, pathlib, sys\nfrom opac2_jax.run import lock\n"
-                   "lock.claim(pathlib.Path(sys.argv[1]))\nos._exit(0)\n", str(tmp_path))
+    dead = python("import os, pathlib, sys\nfrom opac2_jax.run import lock\n"
+                  "lock.claim(pathlib.Path(sys.argv[1]))\nos._exit(0)\n", str(tmp_path))
     assert dead.wait(timeout=60) == 0, dead.stderr.read()
     left = lock.read_owner(tmp_path / lock.LOCK)
     assert left is not None and left.pid == dead.pid  # its record stays; its OS lock went with it
@@ -152,15 +124,15 @@ def test_refusals_of_the_folder_and_the_flags_come_before_jax(tmp_path):
     full = tmp_path / "full"
     full.mkdir()
     (full / "notes.txt").write_text("mine")
-    msg, took = _refused("--algo", "td3", *TOY, "--out", str(full))
+    msg, took = refused("--algo", "td3", *TOY, "--out", str(full))
     assert "already holds files" in msg and took < 15
 
     saved = tmp_path / "saved"
     _saved_run(saved)
-    msg, took = _refused("--resume", str(saved))
+    msg, took = refused("--resume", str(saved))
     assert "no complete checkpoint" in msg and took < 15
 
-    msg, took = _refused("--algo", "td3", *TOY, "--num-envs", "0", "--out", str(tmp_path / "new"))
+    msg, took = refused("--algo", "td3", *TOY, "--num-envs", "0", "--out", str(tmp_path / "new"))
     assert "--num-envs" in msg and took < 15
     assert not (tmp_path / "new").exists()
 
@@ -169,7 +141,7 @@ def test_refusals_of_the_folder_and_the_flags_come_before_jax(tmp_path):
     proc = _holder(busy)
     try:
         for args in (["--algo", "td3", *TOY, "--overwrite", "--out", str(busy)], ["--resume", str(busy)]):
-            msg, took = _refused(*args)
+            msg, took = refused(*args)
             assert f"being written by another run (pid {proc.pid} on {socket.gethostname()}, since " in msg
             assert took < 15
     finally:
@@ -194,7 +166,7 @@ def test_a_second_train_py_is_refused_while_the_first_trains(tmp_path, capsys):
         for args in (["--algo", "td3", *TOY, "--out", str(out)],
                      ["--algo", "td3", *TOY, "--overwrite", "--out", str(out)],
                      ["--resume", str(out)]):
-            msg, took = _refused(*args)
+            msg, took = refused(*args)
             assert f"(pid {first.pid} on " in msg and took < 15, msg
         assert first.poll() is None  # still training
     finally:

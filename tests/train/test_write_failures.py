@@ -15,11 +15,10 @@ import pytest
 
 from opac2_jax.run import folder as rundir
 from opac2_jax.run.write_failure import EXIT_CODE
-from tests.train._util import TOY, TOY_GROUP, run_train
+from tests.train._util import ROOT, TOY, TOY_GROUP, refused, run_train
 
 pytestmark = TOY_GROUP
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
 RUN = ["--algo", "td3", *TOY]
 
 
@@ -69,21 +68,22 @@ def test_a_failed_checkpoint_is_removed_and_the_last_one_resumes(tmp_path, capsy
 
 
 def test_a_failed_record_is_taken_out_of_both_files(tmp_path, capsys, monkeypatch):
+    """The folder turns read-only mid-run (EROFS), halfway through a record's CSV line."""
     out = tmp_path / "run"
     append = rundir._append
 
-    def full_at_750(path: pathlib.Path, text: str) -> None:
+    def read_only_at_750(path: pathlib.Path, text: str) -> None:
         if path.name == "metrics.csv" and text.startswith("750,"):
-            append(path, text[: len(text) // 2])  # a torn write, as a disk filling up leaves one
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+            append(path, text[: len(text) // 2])  # a torn write
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
         append(path, text)
 
-    monkeypatch.setattr(rundir, "_append", full_at_750)
+    monkeypatch.setattr(rundir, "_append", read_only_at_750)
     capsys.readouterr()
     assert run_train(*RUN, "--total-steps", "1000", "--out", str(out)) == EXIT_CODE
     line = _one_error_line(capsys.readouterr().err)
-    assert line.startswith("error: writing the metrics records at step 750 failed: [Errno 28]")
-    assert "the last complete checkpoint is step 500" in line
+    assert line.startswith("error: writing the metrics records at step 750 failed: [Errno 30] Read-only file system")
+    assert "the last complete checkpoint is step 500" in line and "once the folder is writable again" in line
     assert _records_agree(out) == [250, 500]
     assert _checkpoints(out) == ["500"]
     monkeypatch.undo()
@@ -158,21 +158,24 @@ def test_a_full_disk(tmpfs, capsys):
     assert _records_agree(out) == list(range(250, 2501, 250))
 
 
-def test_a_read_only_folder(tmpfs):
+def test_a_read_only_folder_is_refused_before_jax(tmpfs):
+    """A folder that turned read-only (a kernel cannot remount a filesystem with files open for
+    writing, so the run is killed first): the resume is refused at once, and resumes once writable."""
     out = tmpfs / "run"
     proc = _start(out)
     _wait_for_checkpoint(proc, out, 1000)
+    proc.kill()
+    proc.communicate()
     subprocess.run(["mount", "-o", "remount,ro", str(tmpfs)], check=True)
     try:
-        _, err = proc.communicate(timeout=300)
+        msg, took = refused("--resume", str(out))
+        assert f"{out} is not writable: Read-only file system" in msg and took < 15
+        msg, _ = refused(*RUN, "--out", str(tmpfs / "fresh"))
+        assert "Read-only file system" in msg
     finally:
         subprocess.run(["mount", "-o", "remount,rw", str(tmpfs)], check=True)
-    assert proc.returncode == EXIT_CODE, err
-    line = _one_error_line(err)
-    assert "[Errno 30] Read-only file system" in line and "the last complete checkpoint is step 1,000" in line
-    assert "once the folder is writable again" in line
-    assert _checkpoints(out) == ["1000"]
     assert run_train("--resume", str(out), "--total-steps", "1500", "--no-progress") == 0
+    assert _records_agree(out) == list(range(250, 1501, 250))
 
 
 def test_a_vanished_folder(tmp_path):
