@@ -8,7 +8,7 @@ never from `atanh(a)`, which loses all precision as |a| → 1.
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import flax.linen as nn
 import jax
@@ -21,6 +21,9 @@ ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "gelu": nn.gelu,
     "swish": nn.swish,
 }
+
+# `GaussianPolicy(state_dependent_std=PER_MEMBER)`: both σ forms, chosen per member by a traced flag.
+PER_MEMBER = "per_member"
 
 # Bounds of log σ (Haarnoja et al.'s reference values): σ ∈ [2e-9, 7.4].
 LOG_STD_MIN = -20.0
@@ -56,17 +59,25 @@ class GaussianPolicy(nn.Module):
 
     A state-independent σ is a free parameter vector (the OPAC² choice for Point/Car Goal and Push);
     a state-dependent one is a second head of the same MLP (SAC, Doggo and Button tasks).
+    `state_dependent_std=PER_MEMBER` holds both (the head and the vector; the one not chosen is
+    never read, so it gets zero gradients) and `std_from_state`, a traced flag, chooses per call:
+    one program then trains members of both kinds (tasks packed into one program).
     """
 
     action_size: int
     hidden: Sequence[int] = (256, 256)
     activation: str = "tanh"
-    state_dependent_std: bool = False
+    state_dependent_std: bool | str = False
     log_std_init: float = 0.0
 
     @nn.compact
-    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        if self.state_dependent_std:
+    def __call__(self, obs: jax.Array, std_from_state: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+        if self.state_dependent_std == PER_MEMBER:
+            out = MLP(self.hidden, 2 * self.action_size, self.activation)(obs)
+            mean, head = jnp.split(out, 2, axis=-1)
+            free = self.param("log_std", nn.initializers.constant(self.log_std_init), (self.action_size,))
+            log_std = jnp.where(std_from_state > 0, head + self.log_std_init, jnp.broadcast_to(free, mean.shape))
+        elif self.state_dependent_std:
             out = MLP(self.hidden, 2 * self.action_size, self.activation)(obs)
             mean, log_std = jnp.split(out, 2, axis=-1)
             log_std = log_std + self.log_std_init
@@ -134,6 +145,49 @@ class VNetwork(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         return MLP(self.hidden, 1, self.activation)(obs)[..., 0]
+
+
+# ---------------------------------------------------------------------- padded observations
+
+# Where every network of this module reads its input: the first Dense layer of its first MLP, whose
+# kernel's second-to-last axis runs over the input, the observation first (then the action, for Q).
+FIRST_LAYER = ("MLP_0", "Dense_0", "kernel")
+
+
+def _is_first_layer(path: tuple) -> bool:
+    keys = tuple(getattr(k, "key", getattr(k, "name", None)) for k in path)
+    return keys[-len(FIRST_LAYER):] == FIRST_LAYER
+
+
+def widen_inputs(tree: Any, obs_size: int, width: int) -> Any:
+    """`tree` (parameters, or anything shaped like them: Adam moments, a whole train state) for
+    observations zero-padded from `obs_size` to `width`: zero rows inserted into every first-layer
+    kernel after its observation rows (before a critic's action rows).
+
+    Zero rows times zero inputs add nothing, so the network computes what it did; their gradients
+    are zero too, so Adam and polyak averaging keep them zero."""
+    if width == obs_size:
+        return tree
+    if width < obs_size:
+        raise ValueError(f"cannot widen inputs of {obs_size} observations to {width}")
+
+    def widen(path: tuple, x: Any) -> Any:
+        if not _is_first_layer(path):
+            return x
+        pad = [(0, 0)] * x.ndim
+        pad[-2] = (0, width - obs_size)
+        head, tail = x[..., :obs_size, :], x[..., obs_size:, :]
+        return jnp.concatenate([jnp.pad(head, pad), tail], axis=-2)
+
+    return jax.tree_util.tree_map_with_path(widen, tree)
+
+
+def pad_observations(obs: jax.Array, width: int) -> jax.Array:
+    """`obs` with zeros appended along its last axis up to `width`."""
+    extra = width - obs.shape[-1]
+    if extra == 0:
+        return obs
+    return jnp.pad(obs, [(0, 0)] * (obs.ndim - 1) + [(0, extra)])
 
 
 # ---------------------------------------------------------------------- squashed Gaussian arithmetic

@@ -1,7 +1,8 @@
 """The learners, `opac2` (the paper's) and the baselines `sac` and `td3`, in one registry.
 
 Each module defines `Config`, `HParams`, `init`, `update`, `act`, `q_estimate`, `td_error` and
-`reset_networks` (docs/CONTRACTS.md §2); `ALGORITHMS[name]` bundles them into one `Algorithm`
+`reset_networks` (docs/CONTRACTS.md §2), and where its tasks' Configs may differ within one packed
+program, `pack_configs` and `to_packed` (else those of `common`); `ALGORITHMS[name]` bundles them into one `Algorithm`
 record, which the loop and the evaluation receive. The train state is `common.TrainState`.
 """
 
@@ -28,6 +29,10 @@ class Algorithm:
     q_estimate: Callable[..., Any]
     td_error: Callable[..., Any]
     reset_networks: Callable[..., Any]
+    pack_configs: Callable[..., Any] = common.pack_configs
+    """The one Config of a program packing tasks with the given Configs (ValueError where they cannot share one)."""
+    to_packed: Callable[..., Any] = common.to_packed
+    """A member's fresh train state, made under its task's Config, in the packed program's Config."""
     options: frozenset[str] = frozenset()
     """The static train.py switches (TrainConfig fields) that set fields of this learner's Config."""
     deterministic_eval: bool = False
@@ -40,6 +45,8 @@ class Algorithm:
         return cls(name=name, Config=module.Config, HParams=module.HParams, init=module.init,
                    update=module.update, act=module.act, q_estimate=module.q_estimate,
                    td_error=module.td_error, reset_networks=module.reset_networks,
+                   pack_configs=getattr(module, "pack_configs", common.pack_configs),
+                   to_packed=getattr(module, "to_packed", common.to_packed),
                    options=frozenset(options), deterministic_eval=deterministic_eval)
 
     def config_fields(self) -> frozenset[str]:

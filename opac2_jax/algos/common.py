@@ -8,7 +8,7 @@ is scaled by the traced `lr` by hand, instead of baking the rate into the optimi
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -46,6 +46,9 @@ class TrainState:
     config: Any = struct.field(pytree_node=False)
     obs_size: int = struct.field(pytree_node=False)
     action_size: int = struct.field(pytree_node=False)
+    # None (no leaves), except in a program whose tasks differ in a static Config choice: then the
+    # traced per-member flags that make it (OPAC²'s {"std_from_state": 0. or 1.}).
+    switches: Any = None
 
 
 def as_hparams(hparams: Any) -> Any:
@@ -152,6 +155,24 @@ def fresh_train_state(params: dict[str, Params], target_names: tuple[str, ...], 
         obs_size=obs_size,
         action_size=action_size,
     )
+
+
+def pack_configs(configs: Sequence[Any]) -> Any:
+    """The one static Config of a program that trains tasks with these Configs: they must be equal
+    (a learner whose tasks may differ defines its own, e.g. OPAC²'s σ head); ValueError otherwise."""
+    first = configs[0]
+    for other in configs[1:]:
+        if other != first:
+            differ = [f.name for f in dataclasses.fields(first) if getattr(first, f.name) != getattr(other, f.name)]
+            raise ValueError(f"tasks packed into one program must share the learner's settings; they differ in "
+                             f"{', '.join(differ)}")
+    return first
+
+
+def to_packed(ts: TrainState, config: Any) -> TrainState:
+    """A member's train state, initialised under its own task's Config, in the packed program's
+    `config` (from `pack_configs`; equal to its own here)."""
+    return ts.replace(config=config)
 
 
 def reset_keeping_alpha(init_fn: Any, ts: TrainState, key: jax.Array) -> TrainState:

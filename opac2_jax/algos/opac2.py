@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -63,6 +63,8 @@ from opac2_jax.algos.common import (
     standard_normal,
     target_entropy,
 )
+from opac2_jax.algos.common import pack_configs as common_pack_configs
+from opac2_jax.algos.common import to_packed as common_to_packed
 from opac2_jax.buffer import Transition
 
 VARIANTS = ("default", "no_v", "no_pg", "no_target_v", "original_sac")
@@ -75,7 +77,8 @@ class Config:
 
     hidden: tuple[int, ...] = option((256, 256), "[1, inf)")  # units per layer
     activation: Optional[str] = None  # tanh (relu for original_sac)
-    state_dependent_std: Optional[bool] = None  # False (True for original_sac); Appendix B: True on Doggo/Button
+    state_dependent_std: Optional[bool | str] = None  # False (True for original_sac); Appendix B: True on Doggo/Button;
+    # networks.PER_MEMBER: both σ forms, each member's `TrainState.switches` choosing (`pack_configs`)
     num_q: Optional[int] = option(None, "[1, inf)")  # 1 (2 for original_sac)
     variant: str = "default"
     entropy: str = "bonus"
@@ -101,8 +104,8 @@ class Config:
         return "relu" if self.variant == "original_sac" else "tanh"
 
     @property
-    def resolved_state_dependent_std(self) -> bool:
-        """Whether σ is a head of the policy MLP."""
+    def resolved_state_dependent_std(self) -> bool | str:
+        """Whether σ is a head of the policy MLP (or PER_MEMBER: chosen per member)."""
         if self.state_dependent_std is not None:
             return self.state_dependent_std
         return self.variant == "original_sac"
@@ -171,7 +174,10 @@ def _v_net(cfg: Config) -> nets.VNetwork:
 
 def policy_dist(ts: TrainState, pi_params: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Pre-tanh (mean, log σ) of the policy with parameters `pi_params`."""
-    return _policy_net(ts.config, ts.action_size).apply({"params": pi_params}, obs)
+    net = _policy_net(ts.config, ts.action_size)
+    if ts.config.resolved_state_dependent_std == nets.PER_MEMBER:
+        return net.apply({"params": pi_params}, obs, ts.switches["std_from_state"])
+    return net.apply({"params": pi_params}, obs)
 
 
 def q_values(ts: TrainState, q_params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
@@ -207,6 +213,52 @@ def init(key: jax.Array, obs_size: int, action_size: int, config: Config = Confi
 def reset_networks(ts: TrainState, key: jax.Array) -> TrainState:
     """Re-initialise every network, target and optimizer state, keeping α (Nikishin et al. 2022)."""
     return reset_keeping_alpha(init, ts, key)
+
+
+def pack_configs(configs: Sequence[Config]) -> Config:
+    """The one Config of a program training tasks with these Configs: theirs where they agree, and
+    where only the σ form differs (Appendix B: state-dependent on Button and Doggo tasks), a policy
+    holding both forms (PER_MEMBER), each member's `TrainState.switches` choosing its own task's.
+    ValueError where any other field differs."""
+    forms = {c.resolved_state_dependent_std for c in configs}
+    if len(forms) == 1:
+        return common_pack_configs(configs)
+    same = [dataclasses.replace(c, state_dependent_std=nets.PER_MEMBER) for c in configs]
+    return common_pack_configs(same)
+
+
+def to_packed(ts: TrainState, config: Config) -> TrainState:
+    """A member initialised under its task's Config, in the packed program's `config`.
+
+    Under PER_MEMBER its policy gains the σ form it does not use and never reads: zero columns for
+    the head's log σ outputs (after the mean's), or the free vector at its initial value; its Adam
+    moments gain zeros. The member then computes what it computed."""
+    if config.resolved_state_dependent_std != nets.PER_MEMBER:
+        return common_to_packed(ts, config)
+    from_state = ts.config.resolved_state_dependent_std
+    if from_state == nets.PER_MEMBER:
+        return ts.replace(config=config)
+    opt = dict(ts.opt_state)
+    adam = opt["pi"]
+    grow = lambda tree, fill: _with_both_std_forms(tree, bool(from_state), ts.action_size, fill)  # noqa: E731
+    opt["pi"] = adam._replace(mu=grow(adam.mu, 0.0), nu=grow(adam.nu, 0.0))
+    params = {**ts.params, "pi": grow(ts.params["pi"], config.log_std_init)}
+    flag = jnp.asarray(1.0 if from_state else 0.0, jnp.float32)
+    return ts.replace(params=params, opt_state=opt, config=config, switches={"std_from_state": flag})
+
+
+def _with_both_std_forms(pi: Any, from_state: bool, action_size: int, fill: float) -> Any:
+    """Policy parameters (or moments) of one σ form with the other's added: the free vector, at
+    `fill`, beside a head; zero log σ columns beside a free vector."""
+    pi = dict(pi)
+    if from_state:
+        pi["log_std"] = jnp.full((action_size,), fill, jnp.float32)
+        return pi
+    mlp = dict(pi["MLP_0"])
+    last = max(mlp, key=lambda name: int(name.split("_")[-1]))  # the output layer, Dense_<len(hidden)>
+    mlp[last] = {k: jnp.concatenate([v, jnp.zeros_like(v)], axis=-1) for k, v in mlp[last].items()}
+    pi["MLP_0"] = mlp
+    return pi
 
 
 # ---------------------------------------------------------------------- losses

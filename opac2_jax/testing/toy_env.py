@@ -10,6 +10,9 @@ anyway, so the optimum is the same either way); otherwise the episode is truncat
 `episode_length` steps. A hazard interval lies between start and goal; every step that ends inside it
 costs 1, so r = i − β·c makes crossing it quickly matter.
 
+`extra_obs` appends that many more observations, cos(k·x) for k = 1, 2, ...: a variant of another
+observation width, for the tests of programs that pack several tasks.
+
 `scripted_action` (full speed toward the goal, landing exactly on it) maximises the incentive,
 and crosses the hazard in the fewest steps possible up to one step of alignment, so its return is
 within β of the optimum. It is the yardstick of the learning tests.
@@ -27,11 +30,12 @@ from envs_mjx.env import Env, State
 
 
 class ToyPointGoal(Env):
-    """1-D point, goal and hazard; obs = [x, goal − x, inside-hazard flag]."""
+    """1-D point, goal and hazard; obs = [x, goal − x, inside-hazard flag, cos(x), cos(2x), ...]."""
 
     def __init__(self, episode_length: int = 50, max_speed: float = 0.1, goal: float = 0.7,
                  hazard: tuple[float, float] = (-0.1, 0.1), start: tuple[float, float] = (-1.0, -0.6),
-                 goal_radius: float = 0.05, distance_scale: float = 1.0, terminate_at_goal: bool = True):
+                 goal_radius: float = 0.05, distance_scale: float = 1.0, terminate_at_goal: bool = True,
+                 extra_obs: int = 0):
         self.episode_length = episode_length
         self.max_speed = max_speed
         self.goal = goal
@@ -40,10 +44,11 @@ class ToyPointGoal(Env):
         self.goal_radius = goal_radius
         self.distance_scale = distance_scale
         self.terminate_at_goal = terminate_at_goal
+        self.extra_obs = extra_obs
 
     @property
     def observation_size(self) -> int:
-        return 3
+        return 3 + self.extra_obs
 
     @property
     def action_size(self) -> int:
@@ -51,13 +56,17 @@ class ToyPointGoal(Env):
 
     @property
     def obs_layout(self) -> Mapping[str, slice]:
-        return {"position": slice(0, 1), "goal_offset": slice(1, 2), "hazard": slice(2, 3)}
+        layout = {"position": slice(0, 1), "goal_offset": slice(1, 2), "hazard": slice(2, 3)}
+        if self.extra_obs:
+            layout["extra"] = slice(3, 3 + self.extra_obs)
+        return layout
 
     def _in_hazard(self, x: jax.Array) -> jax.Array:
         return jnp.logical_and(x >= self.hazard[0], x <= self.hazard[1]).astype(jnp.float32)
 
     def _obs(self, x: jax.Array) -> jax.Array:
-        return jnp.stack([x, self.goal - x, self._in_hazard(x)]).astype(jnp.float32)
+        extra = [jnp.cos((k + 1) * x) for k in range(self.extra_obs)]
+        return jnp.stack([x, self.goal - x, self._in_hazard(x), *extra]).astype(jnp.float32)
 
     def reset(self, key: jax.Array) -> State:
         """A fresh episode at a uniform start position."""

@@ -11,11 +11,14 @@
   value the algorithm bootstraps with (the min) and each twin is reported too.
 - Validation TD error (Li et al. 2023): TD errors δ of the current critic on held-out transitions
   that were never sampled for training.
+
+The members of a packed program (several tasks, `loop.TaskBlock`) are evaluated each on its own
+task by `PackedEvaluator`: one `Evaluator` per task, observations zero-padded to the program's width.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +26,7 @@ import jax.numpy as jnp
 from envs_mjx.env import Env
 from opac2_jax import buffer as buffer_lib
 from opac2_jax.algos import Algorithm
+from opac2_jax.networks import pad_observations
 
 
 def discounted_returns(rewards: jax.Array, terminated: jax.Array, gamma: jax.Array) -> jax.Array:
@@ -58,8 +62,10 @@ def validation_td(algo: Algorithm, train: Any, val_buffer: Any, key: jax.Array, 
 class Evaluator:
     """Jitted evaluation of all members at once; returns a dict of [members] arrays."""
 
-    def __init__(self, env: Env, algo: Algorithm, episodes: int, q_error_horizon: int, batch_size: int):
+    def __init__(self, env: Env, algo: Algorithm, episodes: int, q_error_horizon: int, batch_size: int,
+                 obs_width: int | None = None):
         self.env = env
+        self.obs_width = env.observation_size if obs_width is None else obs_width  # the networks' input width
         self.algo = algo
         self.episodes = episodes
         self.horizon = min(q_error_horizon, env.episode_length)
@@ -76,10 +82,11 @@ class Evaluator:
         def body(carry, k):
             st, alive = carry
             keys = jax.random.split(k, 2)
-            a_sto = self.algo.act(train, st.obs, keys[0], False)
-            a_det = self.algo.act(train, st.obs, keys[1], True)
+            obs = pad_observations(st.obs, self.obs_width)
+            a_sto = self.algo.act(train, obs, keys[0], False)
+            a_det = self.algo.act(train, obs, keys[1], True)
             action = jnp.where(det[:, None], a_det, a_sto)
-            q = self.algo.q_estimate(train, st.obs, action)
+            q = self.algo.q_estimate(train, obs, action)
             nxt = jax.vmap(self.env.step)(st, action)
             rec = {"incentive": nxt.reward * alive, "cost": nxt.cost * alive,
                    "goals": nxt.metrics["goal_met"].astype(jnp.float32) * alive, "alive": alive,
@@ -118,3 +125,25 @@ class Evaluator:
                 out["diag/q_mean"] = (q[:h] * weight).sum() / total
         out.update(validation_td(self.algo, train, val_buffer, k_td, self.batch_size))
         return out
+
+
+class PackedEvaluator:
+    """Jitted evaluation of a packed program's members, each on its own task (an `Evaluator` per
+    `TaskBlock`); returns a dict of [members] arrays in member order, as `Evaluator` does."""
+
+    def __init__(self, blocks: Sequence[Any], algo: Algorithm, episodes: int, q_error_horizon: int,
+                 batch_size: int):
+        width = max(b.env.observation_size for b in blocks)
+        self.parts = []
+        start = 0
+        for b in blocks:
+            self.parts.append((start, start + b.num_members,
+                               Evaluator(b.env, algo, episodes, q_error_horizon, batch_size, obs_width=width)))
+            start += b.num_members
+        self.evaluate = jax.jit(self._evaluate)
+
+    def _evaluate(self, train: Any, val_buffer: Any, keys: jax.Array) -> dict[str, jax.Array]:
+        rows = lambda tree, s, e: jax.tree.map(lambda x: x[s:e], tree)  # noqa: E731
+        outs = [jax.vmap(ev._member)(rows(train, s, e), rows(val_buffer, s, e), keys[s:e])
+                for s, e, ev in self.parts]
+        return {k: jnp.concatenate([o[k] for o in outs]) for k in outs[0]}

@@ -7,13 +7,21 @@ stores the transitions and runs `num_envs × utd` gradient updates. Python runs 
 chunks (logging, evaluation, checkpoints). Conditions that are the same for every member (random
 exploration phase, update start, validation routing, auto-reset) are decided once per iteration
 on unbatched counters, so `lax.cond` really skips work instead of computing both branches.
+
+A program may pack several tasks (`TaskBlock`s of consecutive members, in task order): each task
+steps its own batched env (their states differ in shape, so `MemberState.env` is then a tuple with
+one state per block), observations are zero-padded to the widest task's for the networks and the
+buffers, and everything else (acting, storing, the updates, the guards) runs over all members at
+once. Each member's networks are initialised at its task's true observation size and widened with
+zero input rows (`networks.widen_inputs`), so it computes what it would alone. One env keeps the
+state and the program of a single-task run exactly.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from types import ModuleType
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +30,9 @@ from flax import struct
 from envs_mjx.env import Env, State
 from envs_mjx.vector import VectorEnv
 from opac2_jax import buffer as buffer_lib
+from opac2_jax import networks
 from opac2_jax.algos import Algorithm
+from opac2_jax.algos.common import reset_keeping_alpha
 
 
 @struct.dataclass
@@ -32,7 +42,7 @@ class MemberState:
     train: Any
     buffer: Any
     val_buffer: Any
-    env: State
+    env: State | tuple[State, ...]  # one state per task block when several tasks are packed
     reset_keys: jax.Array
     key: jax.Array
     ep_incentive: jax.Array
@@ -79,25 +89,88 @@ def _nan_like_output(fn: Callable, *args) -> Any:
     return jax.tree.map(lambda s: jnp.full(s.shape, jnp.nan, s.dtype), jax.eval_shape(fn, *args))
 
 
-class Trainer:
-    """Builds the jitted programs of one run: init, chunk and evaluation."""
+@dataclasses.dataclass(frozen=True)
+class TaskBlock:
+    """One task of a packed program: its env and how many consecutive members train on it."""
 
-    def __init__(self, env: Env, algo: Algorithm, algo_config: Any, spec: LoopSpec):
-        self.env = env
-        self.venv = VectorEnv(env, spec.num_envs)
+    env: Env
+    num_members: int
+    algo_config: Any = None  # this task's static learner Config; None: the Trainer's algo_config
+    name: str = ""  # for error messages
+
+
+class EnvView(NamedTuple):
+    """What the loop reads of the envs' states, [members, num_envs, ...] over all blocks, the
+    observations zero-padded to the program's width."""
+
+    obs: jax.Array
+    final_obs: jax.Array
+    reward: jax.Array
+    cost: jax.Array
+    done: jax.Array
+    truncated: jax.Array
+    goal_met: jax.Array
+    overflow: jax.Array | None  # the physics engine's buffer overflow flag; None where no env has one
+
+
+def _rows(tree: Any, start: int, stop: int) -> Any:
+    return jax.tree.map(lambda x: x[start:stop], tree)
+
+
+def _concat(trees: Sequence[Any]) -> Any:
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs), *trees)
+
+
+class Trainer:
+    """Builds the jitted programs of one run: init, chunk and evaluation.
+
+    `envs` is one env (every member trains on it) or a sequence of `TaskBlock`s (members
+    `[offset_j, offset_j + num_members_j)` train on task j). Tasks must share the action size and
+    the learner's Config up to what `algo.pack_configs` merges; ValueError otherwise."""
+
+    def __init__(self, envs: Env | Sequence[TaskBlock], algo: Algorithm, algo_config: Any, spec: LoopSpec):
+        blocks = list(envs) if isinstance(envs, (list, tuple)) else [TaskBlock(envs, 0)]
+        if not blocks:
+            raise ValueError("a Trainer needs at least one task")
+        self.blocks = tuple(dataclasses.replace(b, algo_config=algo_config if b.algo_config is None
+                                                else b.algo_config) for b in blocks)
+        self.packed = len(self.blocks) > 1
         self.algo = algo
-        self.algo_config = algo_config
         self.spec = spec
+        action_sizes = {b.env.action_size for b in self.blocks}
+        if len(action_sizes) > 1:
+            sizes = ", ".join(f"{b.name or f'task {j}'} {b.env.action_size}" for j, b in enumerate(self.blocks))
+            raise ValueError(f"tasks packed into one program must share the action size; got {sizes}")
+        self.algo_config = (algo.pack_configs([b.algo_config for b in self.blocks]) if self.packed
+                            else self.blocks[0].algo_config)
+        self.obs_width = max(b.env.observation_size for b in self.blocks)
+        self.action_size = self.blocks[0].env.action_size
+        self.venvs = tuple(VectorEnv(b.env, spec.num_envs) for b in self.blocks)
+        bounds = [0]
+        for b in self.blocks:
+            bounds.append(bounds[-1] + b.num_members)
+        self.member_slices = tuple(zip(bounds[:-1], bounds[1:]))  # [start, stop) of each block
+        self.env, self.venv = self.blocks[0].env, self.venvs[0]
         self.init = jax.jit(self._init)
         self.chunk = jax.jit(self._chunk, donate_argnums=0)
         self.iterations = jax.jit(self._iterations, donate_argnums=0)
 
     # ------------------------------------------------------------------ init
-    def _init_member(self, key: jax.Array, hparams: Any) -> MemberState:
+    def fresh_train(self, block: int, key: jax.Array, hparams: Any) -> Any:
+        """One member's fresh learner on task `block`: initialised at the task's own observation
+        size and Config, then widened to the program's observation width and Config."""
+        b = self.blocks[block]
+        train = self.algo.init(key, b.env.observation_size, self.action_size, b.algo_config, hparams)
+        if not self.packed:
+            return train
+        train = networks.widen_inputs(train, b.env.observation_size, self.obs_width)
+        return self.algo.to_packed(train.replace(obs_size=self.obs_width), self.algo_config)
+
+    def _init_member(self, block: int, key: jax.Array, hparams: Any) -> MemberState:
         k_algo, k_env, k_run = jax.random.split(key, 3)
-        obs_size, act_size = self.env.observation_size, self.env.action_size
-        train = self.algo.init(k_algo, obs_size, act_size, self.algo_config, hparams)
-        env_state, reset_keys = self.venv.reset(k_env)
+        obs_size, act_size = self.obs_width, self.action_size
+        train = self.fresh_train(block, k_algo, hparams)
+        env_state, reset_keys = self.venvs[block].reset(k_env)
         zeros = jnp.zeros((self.spec.num_envs,), jnp.float32)
         return MemberState(
             train=train,
@@ -109,31 +182,69 @@ class Trainer:
         )
 
     def _init(self, keys: jax.Array, hparams: Any) -> LoopState:
-        members = jax.vmap(self._init_member)(keys, hparams)
+        total = self.member_slices[-1][1]
+        if total and keys.shape[0] != total:
+            raise ValueError(f"{keys.shape[0]} member keys for {total} members "
+                             f"({' + '.join(str(b.num_members) for b in self.blocks)})")
+        if not self.packed:
+            members = jax.vmap(lambda k, hp: self._init_member(0, k, hp))(keys, hparams)
+        else:
+            parts = [jax.vmap(lambda k, hp, j=j: self._init_member(j, k, hp))(keys[s:e], _rows(hparams, s, e))
+                     for j, (s, e) in enumerate(self.member_slices)]
+            members = _concat([p.replace(env=None) for p in parts]).replace(env=tuple(p.env for p in parts))
         return LoopState(members=members, step=jnp.zeros((), jnp.int32), iteration=jnp.zeros((), jnp.int32))
+
+    # ------------------------------------------------------------------ the envs of all blocks
+    def view(self, env: State | tuple[State, ...]) -> EnvView:
+        """The loop's view of the members' env states (see EnvView)."""
+        if not self.packed:
+            return EnvView(env.obs, env.info["final_obs"], env.reward, env.cost, env.done, env.truncated,
+                           env.metrics["goal_met"], env.metrics.get("physics_overflow"))
+        pad = lambda x: networks.pad_observations(x, self.obs_width)  # noqa: E731
+        cat = lambda f: jnp.concatenate([f(st) for st in env])  # noqa: E731
+        has_overflow = any("physics_overflow" in st.metrics for st in env)
+        return EnvView(
+            obs=cat(lambda st: pad(st.obs)), final_obs=cat(lambda st: pad(st.info["final_obs"])),
+            reward=cat(lambda st: st.reward), cost=cat(lambda st: st.cost), done=cat(lambda st: st.done),
+            truncated=cat(lambda st: st.truncated), goal_met=cat(lambda st: st.metrics["goal_met"]),
+            overflow=cat(lambda st: st.metrics.get("physics_overflow", jnp.zeros_like(st.reward)))
+            if has_overflow else None)
+
+    def _step_envs(self, env: State | tuple[State, ...], actions: jax.Array,
+                   reset_keys: jax.Array) -> tuple[State | tuple[State, ...], jax.Array]:
+        """Each block's batched env steps its members' envs in one call."""
+        def step(venv: VectorEnv, states: State, acts: jax.Array, keys: jax.Array) -> tuple[State, jax.Array]:
+            num_members = acts.shape[0]
+            flat = lambda x: x.reshape((num_members * self.spec.num_envs,) + x.shape[2:])  # noqa: E731
+            unflat = lambda x: x.reshape((num_members, self.spec.num_envs) + x.shape[1:])  # noqa: E731
+            states, keys = venv.step(jax.tree.map(flat, states), flat(acts), flat(keys))
+            return jax.tree.map(unflat, states), unflat(keys)
+
+        if not self.packed:
+            return step(self.venv, env, actions, reset_keys)
+        out = [step(venv, st, actions[s:e], reset_keys[s:e])
+               for venv, st, (s, e) in zip(self.venvs, env, self.member_slices)]
+        return tuple(o[0] for o in out), jnp.concatenate([o[1] for o in out])
 
     # ------------------------------------------------------------------ one iteration
     def _act(self, members: MemberState, keys: jax.Array, explore: jax.Array) -> jax.Array:
-        shape = (self.spec.num_envs, self.env.action_size)
+        shape = (self.spec.num_envs, self.action_size)
 
         def uniform(_):
             return jax.vmap(lambda k: jax.random.uniform(k, shape, jnp.float32, -1.0, 1.0))(keys)
 
         def policy(_):
-            return jax.vmap(lambda ts, obs, k: self.algo.act(ts, obs, k, False))(members.train, members.env.obs, keys)
+            obs = self.view(members.env).obs
+            return jax.vmap(lambda ts, obs, k: self.algo.act(ts, obs, k, False))(members.train, obs, keys)
 
         return jax.lax.cond(explore, uniform, policy, None)
 
     def _env_step(self, members: MemberState, actions: jax.Array) -> tuple[MemberState, dict]:
-        num_members = actions.shape[0]
-        flat = lambda x: x.reshape((num_members * self.spec.num_envs,) + x.shape[2:])
-        unflat = lambda x: x.reshape((num_members, self.spec.num_envs) + x.shape[1:])
-        states, reset_keys = self.venv.step(
-            jax.tree.map(flat, members.env), flat(actions), flat(members.reset_keys))
-        states, reset_keys = jax.tree.map(unflat, states), unflat(reset_keys)
-        ended = jnp.logical_or(states.done > 0, states.truncated > 0)
-        goal = states.metrics["goal_met"].astype(jnp.float32)
-        inc, cost = members.ep_incentive + states.reward, members.ep_cost + states.cost
+        states, reset_keys = self._step_envs(members.env, actions, members.reset_keys)
+        view = self.view(states)
+        ended = jnp.logical_or(view.done > 0, view.truncated > 0)
+        goal = view.goal_met.astype(jnp.float32)
+        inc, cost = members.ep_incentive + view.reward, members.ep_cost + view.cost
         goals, length = members.ep_goals + goal, members.ep_length + 1.0
         beta = members.train.hparams.beta[:, None]
         endf = ended.astype(jnp.float32)
@@ -151,9 +262,9 @@ class Trainer:
         return new, episode
 
     def _store(self, members: MemberState, obs: jax.Array, actions: jax.Array, to_val: jax.Array) -> MemberState:
-        st = members.env
+        st = self.view(members.env)
         tr = buffer_lib.Transition(
-            obs=obs, action=actions, incentive=st.reward, cost=st.cost, next_obs=st.info["final_obs"],
+            obs=obs, action=actions, incentive=st.reward, cost=st.cost, next_obs=st.final_obs,
             terminated=st.done, truncated=st.truncated)
         add = jax.vmap(buffer_lib.add, in_axes=(0, 0, None))
         if self.spec.val_every <= 0:
@@ -219,12 +330,22 @@ class Trainer:
             return members
         due = prev // self.spec.reset_every < step // self.spec.reset_every
 
-        train = jax.lax.cond(due, lambda t: jax.vmap(self.algo.reset_networks)(t, keys), lambda t: t, members.train)
+        def reset(t):
+            if not self.packed:
+                return jax.vmap(self.algo.reset_networks)(t, keys)
+            # Each block's fresh learners come from the program's own init (true fan-in, widened).
+            return _concat([
+                jax.vmap(lambda ts, k, j=j: reset_keeping_alpha(
+                    lambda key, *_: self.fresh_train(j, key, ts.hparams), ts, k))(_rows(t, s, e), keys[s:e])
+                for j, (s, e) in enumerate(self.member_slices)])
+
+        train = jax.lax.cond(due, reset, lambda t: t, members.train)
         return members.replace(train=train)
 
     def _guard_env(self, members: MemberState, step: jax.Array) -> MemberState:
-        bad_obs = jnp.logical_not(jnp.all(jnp.isfinite(members.env.obs), axis=(1, 2)))
-        overflow = members.env.metrics.get("physics_overflow")
+        view = self.view(members.env)
+        bad_obs = jnp.logical_not(jnp.all(jnp.isfinite(view.obs), axis=(1, 2)))
+        overflow = view.overflow
         bad_physics = (jnp.zeros_like(bad_obs) if overflow is None  # the toy env has no engine
                        else jnp.any(overflow > 0, axis=1))
         reason = jnp.where(bad_physics, 3, jnp.where(bad_obs, 2, 0))
@@ -242,7 +363,7 @@ class Trainer:
         # The named scopes label each part's kernels in the compiled program (studies/trainer/loop_profile.py).
         with jax.named_scope("act"):
             actions = self._act(members, split[:, 1], explore)
-        obs = members.env.obs
+        obs = self.view(members.env).obs
         with jax.named_scope("env_step"):
             members, episode = self._env_step(members, actions)
         to_val = (state.iteration % max(spec.val_every, 1) == 0) if spec.val_every > 0 else jnp.array(False)
