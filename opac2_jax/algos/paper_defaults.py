@@ -12,7 +12,7 @@ BETA = {
     "PointButton2": 0.05, "CarButton2": 0.05,
     "PointPush2": 0.025, "CarPush2": 0.025,
     "DoggoGoal2": 0.025, "DoggoButton2": 0.0125, "DoggoPush2": 0.00625,
-    "ToyPointGoal": 0.1,
+    "ToyPointGoal": 0.1, "ToyPointGoalWide": 0.05,
 }
 
 

@@ -20,7 +20,8 @@ from opac2_jax.run import folder as rundir
 from opac2_jax.run import plan as plan_lib
 from opac2_jax.run.flags import TEST_ENVS, ConfigError
 from opac2_jax.run.plan import Member, RunPlan
-from opac2_jax.training.loop import LoopState, Trainer
+from opac2_jax.training.evaluation import Evaluator, PackedEvaluator
+from opac2_jax.training.loop import LoopState, TaskBlock, Trainer
 
 
 def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
@@ -31,7 +32,7 @@ def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
         if physics:
             raise ConfigError(f"--physics does not apply to {name}")
         from opac2_jax.testing.toy_env import ToyPointGoal
-        return ToyPointGoal()
+        return ToyPointGoal(extra_obs=TEST_ENVS[name])
     import envs_mjx
     try:
         return envs_mjx.make(name, nworld=nworld, **physics)
@@ -60,15 +61,23 @@ def init_inputs(seeds: Sequence[int], hparams: list[Any]) -> tuple[jax.Array, An
 
 
 def trainer(plan: RunPlan, envs: Sequence[Env], **loop_overrides: Any) -> Trainer:
-    """The device loop of the plan (one task; several tasks share one program)."""
+    """The device loop of the plan: one task, or several tasks' blocks of members in one program."""
     import dataclasses
 
     spec = dataclasses.replace(plan.loop, **loop_overrides) if loop_overrides else plan.loop
     algo = algos.get(plan.algo)
     if not plan.packed:
         return Trainer(envs[0], algo, plan.tasks[0].algo_config, spec)
-    return Trainer(list(envs), algo, [t.algo_config for t in plan.tasks], spec,
-                   members_per_task=[len(t.members) for t in plan.tasks])
+    blocks = [TaskBlock(env, len(t.members), t.algo_config, t.env) for env, t in zip(envs, plan.tasks)]
+    return Trainer(blocks, algo, plan.tasks[0].algo_config, spec)
+
+
+def evaluator(plan: RunPlan, trainer_: Trainer) -> Evaluator | PackedEvaluator:
+    """The jitted evaluation of the plan's members, each on its own task."""
+    ev = plan.evaluation
+    if not plan.packed:
+        return Evaluator(trainer_.env, trainer_.algo, ev.episodes, ev.q_error_horizon, ev.batch_size)
+    return PackedEvaluator(trainer_.blocks, trainer_.algo, ev.episodes, ev.q_error_horizon, ev.batch_size)
 
 
 def initial_state(plan: RunPlan, trainer_: Trainer) -> LoopState:

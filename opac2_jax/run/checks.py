@@ -17,12 +17,10 @@ def task_names(cfg: TrainConfig) -> tuple[str, ...]:
 
 def check_packable(names: tuple[str, ...]) -> None:
     """Tasks share one program only with one action size (the networks' outputs): Point and Car (2)
-    together, Doggo's (12) apart; the toy task trains alone."""
+    together, Doggo's (12) apart; the toy tasks (1) with each other."""
     import envs_mjx
 
-    if any(n in TEST_ENVS for n in names):
-        raise ConfigError(f"--env {','.join(names)}: {TEST_ENVS[0]} trains alone, not with other tasks")
-    sizes = {n: envs_mjx.action_size(n) for n in names}
+    sizes = {n: 1 if n in TEST_ENVS else envs_mjx.action_size(n) for n in names}
     if len(set(sizes.values())) > 1:
         listed = ", ".join(f"{n} {s}" for n, s in sizes.items())
         raise ConfigError(f"--env {','.join(names)}: tasks in one program must share the action size ({listed})")
@@ -38,8 +36,8 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGORITHMS)}")
     names = task_names(cfg)
     for name in names:
-        if name not in ENV_NAMES + TEST_ENVS:
-            raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES + TEST_ENVS)}")
+        if name not in ENV_NAMES + tuple(TEST_ENVS):
+            raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES + tuple(TEST_ENVS))}")
     if len(set(names)) != len(names):
         raise ConfigError(f"--env {cfg.env}: a task is named twice")
     if len(names) > 1:

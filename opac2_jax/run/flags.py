@@ -15,8 +15,10 @@ from opac2_jax import allowed_values as domains
 from opac2_jax import hyperparameters
 from opac2_jax.allowed_values import Within, within
 
-# A 1-D task (opac2_jax/testing/toy_env.py) for tests and debugging: learns in seconds on a CPU.
-TEST_ENVS = ("ToyPointGoal",)
+# 1-D tasks (opac2_jax/testing/toy_env.py) for tests and debugging: they learn in seconds on a CPU.
+# Each name gives the toy's extra observations: the wide one packs with the plain one into one program
+# of two observation widths, as Safety Gym tasks of one action size do.
+TEST_ENVS = {"ToyPointGoal": 0, "ToyPointGoalWide": 2}
 
 
 class ConfigError(ValueError):

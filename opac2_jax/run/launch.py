@@ -111,7 +111,6 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Pat
     jax.config.update("jax_default_matmul_precision", plan.matmul_precision)
     from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.run.console import Progress, episode_end_step, print_config, print_summary
-    from opac2_jax.training.evaluation import Evaluator
     from opac2_jax.training.loop import DIVERGENCE_REASONS, summarize
 
     watchdog.enter("building the env")
@@ -134,9 +133,7 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Pat
     iters = plan.loop.chunk_iterations
     trainer = build.trainer(plan, envs)
     algo = trainer.algo
-    evaluator = Evaluator(envs[0] if not plan.packed else envs, algo, plan.evaluation.episodes,
-                          plan.evaluation.q_error_horizon, plan.evaluation.batch_size,
-                          **({} if not plan.packed else {"members_per_task": [len(t.members) for t in plan.tasks]}))
+    evaluator = build.evaluator(plan, trainer)
 
     t0 = time.time()
     from opac2_jax.training.sharding import init_state, make_mesh
