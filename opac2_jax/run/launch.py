@@ -282,7 +282,7 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Pat
         writer.close()
         timing = {"compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
                   "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
-                  "device": str(jax.devices()[0])}
+                  "device": str(jax.devices()[0]), "members": len(members)}  # of the whole program
         for folder in [t.run_dir for t in plan.tasks] + ([run_dir] if plan.packed else []):
             rundir.write_timing(folder, timing, process=dist.process_index())
         if checkpointer:
