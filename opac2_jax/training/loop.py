@@ -1,8 +1,9 @@
 """The training loop: one jitted chunk that steps the envs, fills the buffers and updates, per member.
 
 Members (seeds × hyperparameter combinations) are a leading array axis, vmapped inside the chunk.
-A chunk is a loop over iterations (`chunk` a fixed-length scan, `iterations` a loop of a given
-count that train.py calls); each iteration acts in `num_envs` envs per member,
+A chunk is one program, `iterations`: a loop over a given count of iterations, the one train.py,
+the tests and the studies run (`chunk` calls it and summarises the rows); each iteration acts in
+`num_envs` envs per member,
 stores the transitions and runs `num_envs × utd` gradient updates. Python runs only between
 chunks (logging, evaluation, checkpoints). Conditions that are the same for every member (random
 exploration phase, update start, validation routing, auto-reset) are decided once per iteration
@@ -25,6 +26,7 @@ from typing import Any, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from envs_mjx.env import Env, State
@@ -152,7 +154,6 @@ class Trainer:
         self.member_slices = tuple(zip(bounds[:-1], bounds[1:]))  # [start, stop) of each block
         self.env, self.venv = self.blocks[0].env, self.venvs[0]
         self.init = jax.jit(self._init)
-        self.chunk = jax.jit(self._chunk, donate_argnums=0)
         self.iterations = jax.jit(self._iterations, donate_argnums=0)
 
     # ------------------------------------------------------------------ init
@@ -378,10 +379,12 @@ class Trainer:
             members = self._guard_env(members, step)
         return LoopState(members=members, step=step, iteration=state.iteration + 1), {**metrics, **episode}
 
-    def _chunk(self, state: LoopState) -> tuple[LoopState, dict]:
-        """Run `chunk_iterations` iterations; return per-member metrics summed/averaged over the chunk."""
-        state, per_iter = jax.lax.scan(self._iteration, state, None, length=self.spec.chunk_iterations)
-        return state, summarize(per_iter)
+    def chunk(self, state: LoopState, count: int | None = None) -> tuple[LoopState, dict]:
+        """Run `count` iterations (default `chunk_iterations`) of the one loop program train.py runs,
+        `iterations`; return per-member metrics summed/averaged over them. `state` is donated."""
+        count = self.spec.chunk_iterations if count is None else count
+        state, rows = self.iterations(state, np.int32(count))
+        return state, summarize(jax.tree.map(lambda r: r[:count], rows))
 
     def _iterations(self, state: LoopState, count: jax.Array) -> tuple[LoopState, dict]:
         """Run the first `count` (traced, at most `chunk_iterations`) iterations; return their per-iteration

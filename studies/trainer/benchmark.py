@@ -105,7 +105,8 @@ def bench_loop(env_name: str, algo_name: str, num_envs_list: list[int], members_
                               algo.HParams().replace(beta=0.075) if hasattr(algo.HParams(), "replace") else algo.HParams())
             state = init_state(trainer, keys, hp, mesh)
             t = time.perf_counter()
-            chunk = trainer.chunk.lower(state).compile()
+            program = trainer.iterations.lower(state, np.int32(0)).compile()
+            chunk = lambda st: program(st, np.int32(iterations))  # noqa: E731
             compile_s = time.perf_counter() - t
             state, _ = chunk(state)  # warm-up (and fill the buffer past the batch size)
             jax.block_until_ready(state)
