@@ -8,6 +8,12 @@ iteration, num_envs x utd updates of all members plus one env step of members x 
 times the loop factor that the training runs under results/ measure over that sum; evaluations
 scale with the env's step time at the evaluator's batch; compile time is the runs' median.
 *n/a*: no figure to price it from.
+
+A packed program (several tasks, `train.py --env A,B,C`) is priced as a whole: *measured* where a
+rate matches its shape with env the comma list and members all of its members; *derived* per
+iteration as num_envs x utd updates of all its members plus, for each task, one env step of that
+task's members x num_envs envs, times the loop factor; each task's evaluations as a run's; one
+compile.
 """
 
 from __future__ import annotations
@@ -144,7 +150,8 @@ def _count_lines(path: pathlib.Path) -> int:
 
 
 def read_training_run(run_dir: pathlib.Path) -> TrainingRun | None:
-    """A results-tree run with timing.json, config.json and a named card; None if any is missing."""
+    """A results-tree run with timing.json, config.json and a named card; None if any is missing or
+    the run was a task of a packed program."""
     try:
         timing = json.loads((run_dir / "timing.json").read_text())
         config = json.loads((run_dir / "config.json").read_text())
@@ -153,8 +160,8 @@ def read_training_run(run_dir: pathlib.Path) -> TrainingRun | None:
     card_file = run_dir / "card.txt"
     device = card(card_file.read_text().strip() if card_file.exists() else config.get("device"))
     tc = config.get("train_config", {})
-    if device is None or not timing.get("train_s") or not timing.get("steps"):
-        return None
+    if device is None or not timing.get("train_s") or not timing.get("steps") or "program" in config:
+        return None  # a packed program's task: its timing is the whole program's
     _, physics = physics_parts(config.get("physics", {}).items())
     members = len(config.get("members", [])) or tc.get("num_seeds", 1)
     shape = Shape(algo=config["algo"], env=config["env"], engine=run_engine(config, device), device=device,
@@ -279,9 +286,17 @@ def update_s(data: Data, algo: str, device: str, precision: str, members: int) -
 
 def model_iteration_s(data: Data, s: Shape) -> float | None:
     """num_envs x utd updates of all members plus one env step of members x num_envs envs."""
-    upd = update_s(data, s.algo, s.device, s.precision, s.members)  # type: ignore[arg-type]
-    sim = sim_s(data, s.env, s.engine, s.device, s.members * s.num_envs)  # type: ignore[arg-type,operator]
-    return None if upd is None or sim is None else s.num_envs * s.utd * upd + sim  # type: ignore[operator]
+    return program_iteration_s(data, [s])
+
+
+def program_iteration_s(data: Data, tasks: Sequence[Shape]) -> float | None:
+    """num_envs x utd updates of all the tasks' members plus each task's env step of its members x num_envs envs."""
+    s = tasks[0]
+    upd = update_s(data, s.algo, s.device, s.precision, sum(t.members for t in tasks))  # type: ignore[arg-type,misc]
+    sims = [sim_s(data, t.env, t.engine, t.device, t.members * t.num_envs) for t in tasks]  # type: ignore[arg-type,operator]
+    if upd is None or any(t is None for t in sims):
+        return None
+    return s.num_envs * s.utd * upd + sum(sims)  # type: ignore[operator,arg-type]
 
 
 def far_outside(points: Sequence[tuple[int, float]], size: float) -> bool:
@@ -360,42 +375,74 @@ class Model:
             return None
         return p.evaluations * self.evaluation * EPISODE_STEPS * t
 
+    def _eval_seconds(self, tasks: Sequence[Plan]) -> float | None:
+        secs = [self.eval_seconds(p) for p in tasks]
+        return None if any(t is None for t in secs) else sum(secs)  # type: ignore[arg-type]
+
     def measured(self, p: Plan) -> Estimate | None:
-        rate = next((r for r in self.data.rates if r.shape.matches(p.shape)), None)
+        return self._measured(p.shape, [p])
+
+    def _measured(self, shape: Shape, tasks: Sequence[Plan]) -> Estimate | None:
+        """From the first rate that matches `shape`, the run's or a packed program's whole one."""
+        rate = next((r for r in self.data.rates if r.shape.matches(shape)), None)
         if rate is None:
             return None
-        evals = p.evaluations * rate.eval_s if rate.eval_s is not None else self.eval_seconds(p)
+        p = tasks[0]
+        evals = p.evaluations * rate.eval_s if rate.eval_s is not None else self._eval_seconds(tasks)
         comp = rate.compile_s if rate.compile_s is not None else self.compile
         if evals is None or comp is None:
             return Estimate(None, UNPRICED, "no figure for its evaluations or compile")
         return Estimate(p.end_step / rate.env_steps_per_s + evals + comp, MEASURED)
 
     def derived(self, p: Plan) -> Estimate:
-        s = p.shape
-        if s.physics:
-            return Estimate(None, UNPRICED, f"no figures for physics {s.physics}")
+        return self.derived_program([p])
+
+    def derived_program(self, tasks: Sequence[Plan]) -> Estimate:
+        """The model for a run alone or a packed program's tasks: their iterations, evaluations and one compile."""
+        s = tasks[0].shape
+        for t in tasks:
+            if t.shape.physics:
+                return Estimate(None, UNPRICED, f"no figures for physics {t.shape.physics}")
         if self.data.update_us.get((s.algo, s.device, s.precision)) is None:  # type: ignore[arg-type]
             return Estimate(None, UNPRICED, f"no update figure for {s.algo} on {s.device} at {s.precision}")
-        if not self.data.sim_s.get((s.env, s.engine, s.device)):  # type: ignore[arg-type]
-            return Estimate(None, UNPRICED, f"no {s.engine} sim figure for {s.env} on {s.device}")
-        it, evals = model_iteration_s(self.data, s), self.eval_seconds(p)
+        for t in tasks:
+            if not self.data.sim_s.get((t.shape.env, t.shape.engine, t.shape.device)):  # type: ignore[arg-type]
+                return Estimate(None, UNPRICED, f"no {t.shape.engine} sim figure for {t.shape.env} on {t.shape.device}")
+        it, evals = program_iteration_s(self.data, [t.shape for t in tasks]), self._eval_seconds(tasks)
         if self.loop is None or self.compile is None or it is None or evals is None:
             return Estimate(None, UNPRICED, "no training run to fit the loop factor on")
-        points = self.data.sim_s[(s.env, s.engine, s.device)]  # type: ignore[index]
-        loose = any(far_outside(points, n) for n in (s.members * s.num_envs, p.eval_batch))  # type: ignore[operator]
-        note = f"upper bound: {s.env} {s.engine} sim measured at {', '.join(str(n) for n, _ in points)} envs"
-        return Estimate(p.end_step / s.num_envs * self.loop * it + evals + self.compile, DERIVED,
-                        note if loose else "")
+        loose: dict[str, list[str]] = {}  # the envs measured at the same sizes, under one note
+        for t in tasks:
+            ts = t.shape
+            points = self.data.sim_s[(ts.env, ts.engine, ts.device)]  # type: ignore[index]
+            if any(far_outside(points, n) for n in (ts.members * ts.num_envs, t.eval_batch)):  # type: ignore[operator]
+                sizes = f"{ts.engine} sim measured at {', '.join(str(n) for n, _ in points)} envs"
+                loose.setdefault(sizes, []).append(ts.env)  # type: ignore[arg-type]
+        note = "; ".join(f"{', '.join(envs)} {sizes}" for sizes, envs in loose.items())
+        return Estimate(tasks[0].end_step / s.num_envs * self.loop * it + evals + self.compile, DERIVED,
+                        f"upper bound: {note}" if note else "")
 
     def price(self, p: Plan) -> Estimate:
         """A measured rate where one matches the run's shape, else the model, else n/a."""
         return self.measured(p) or self.derived(p)
 
+    def price_program(self, tasks: Sequence[Plan]) -> Estimate:
+        """A run alone as `price`; a packed program's tasks by a rate at its whole shape (its envs as a
+        comma list, all its members), else the model over its tasks, else n/a."""
+        if len(tasks) == 1:
+            return self.price(tasks[0])
+        whole = dataclasses.replace(tasks[0].shape, env=",".join(t.shape.env for t in tasks),  # type: ignore[misc]
+                                    members=sum(t.shape.members for t in tasks))  # type: ignore[misc]
+        return self._measured(whole, tasks) or self.derived_program(tasks)
+
 
 # ------------------------------------------------------------------------------ the dry-run report
-def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, engine: str) -> list[str]:
-    """The dry-run lines: one per run (hours, basis, status, name), then the total and its basis."""
-    out = [title, f"  {'hours':>7}  {'basis':8s} {'status':8s} run"]
+def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, engine: str,
+           runs: int | None = None) -> list[str]:
+    """The dry-run lines: one per run or program (hours, basis, status, name), then the total and its
+    basis; `runs`, where more than the rows, is the runs the packed programs train."""
+    packed = runs is not None and runs != len(rows)
+    out = [title, f"  {'hours':>7}  {'basis':8s} {'status':8s} {'program' if packed else 'run'}"]
     for name, status, e in rows:
         hours = f"{e.seconds / 3600:7.2f}" if e.seconds is not None else f"{'n/a':>7}"
         out.append(f"  {hours}  {e.basis:8s} {status:8s} {name}" + (f"  ({e.why})" if e.why else ""))
@@ -403,7 +450,8 @@ def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, e
     total = sum(e.seconds for _, _, e in rows if e.seconds is not None)
     bounds = sum(e.basis == DERIVED and bool(e.why) for _, _, e in rows)
     left_out = f"; {counts[UNPRICED]} not priced, left out of the total" if counts[UNPRICED] else ""
-    out.append(f"{len(rows)} runs, estimated device time {total / 3600:.1f} h on one {device}, {engine} engine: "
+    what = f"{len(rows)} programs ({runs} runs)" if packed else f"{len(rows)} runs"
+    out.append(f"{what}, estimated device time {total / 3600:.1f} h on one {device}, {engine} engine: "
                f"{counts[MEASURED]} measured, {counts[DERIVED]} derived"
                + (f" ({bounds} of them upper bounds)" if bounds else "") + left_out)
     return out

@@ -1,9 +1,23 @@
-"""Expand a sweep file into runs of train.py; dry-run, shard, execute (skipping finished runs), analyse.
+"""Expand a sweep file into runs of train.py, pack them into programs; dry-run, shard, execute
+(skipping finished programs), analyse.
 
     python -m sweeps.run sweeps/main.toml --dry-run
-    python -m sweeps.run sweeps/main.toml --out runs/sweeps            # sequential, resumes partial runs
-    python -m sweeps.run sweeps/main.toml --shard 3/20                 # the 4th of 20 job-array slices
+    python -m sweeps.run sweeps/main.toml --out runs/sweeps            # sequential, resumes partial programs
+    python -m sweeps.run sweeps/main.toml --shard 3/6                  # the 4th of 6 job-array slices
     python -m sweeps.run sweeps/main.toml --analyze                    # tables and plots of the figure
+
+Runs that differ only in their env, on envs of one action size (Point and Car; Doggo apart), train
+as the tasks of one program, `train.py --env A,B,C`; `--no-pack` trains every run alone. Under
+`--out OUT`, with ROOT = OUT/<sweep name>:
+
+    ROOT/<run name>/                                   a run trained alone (e.g. ROOT/opac2/DoggoGoal2)
+    ROOT/_programs/<run name but env>/<A+B+C>/         a packed program: program.json, checkpoints/
+    ROOT/_programs/<run name but env>/<A+B+C>/<A>/     and each of its runs' folders
+
+A program is done when every run folder's timing.json reaches total_steps, partial (resumed with
+`train.py --resume` of its folder) when its checkpoints exist. Which runs pack together depends on
+the sweep file alone, so every shard of a job array agrees on the programs; the same --no-pack must
+be given to every call of one sweep, as the folders differ.
 """
 
 from __future__ import annotations
@@ -14,7 +28,7 @@ import itertools
 import pathlib
 import subprocess
 import sys
-from typing import Any
+from typing import Any, Sequence, TypeVar
 
 try:
     import tomllib
@@ -23,7 +37,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from opac2_jax.run import folder as rundir
 from opac2_jax.run.checks import validate
-from opac2_jax.run.flags import ConfigError, TrainConfig
+from opac2_jax.run.flags import TEST_ENVS, ConfigError, TrainConfig
 from sweeps import estimate
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run from a checkout
@@ -32,6 +46,8 @@ DEFAULT_RESULTS = ROOT / "results"
 DEFAULT_THROUGHPUT = DEFAULT_RESULTS / "trainer" / "throughput.json"
 # Keys a sweep may set: every TrainConfig field except the run-directory plumbing.
 ALLOWED = {f.name for f in dataclasses.fields(TrainConfig)} - {"out", "resume", "overwrite", "progress"}
+PROGRAMS = "_programs"  # the packed programs' folders, under the sweep's root
+T = TypeVar("T")
 
 
 class SweepError(ValueError):
@@ -42,6 +58,7 @@ class SweepError(ValueError):
 class Run:
     name: str
     settings: dict[str, Any]
+    keys: tuple[str, ...] = ()  # the grid keys the parts of its name stand for, in order
 
     def args(self, run_dir: pathlib.Path) -> list[str]:
         out = []
@@ -52,6 +69,55 @@ class Run:
             else:
                 out += [flag, str(v)]
         return out + ["--out", str(run_dir)]
+
+    def parts(self) -> list[tuple[str, str]]:
+        """(grid key, part of the name) pairs."""
+        return list(zip(self.keys, self.name.split("/")))
+
+
+@dataclasses.dataclass(frozen=True)
+class Program:
+    """One train.py process: one run, or runs that differ only in env packed as its tasks."""
+
+    runs: tuple[Run, ...]
+
+    @property
+    def packed(self) -> bool:
+        return len(self.runs) > 1
+
+    @property
+    def envs(self) -> list[str]:
+        return [str(r.settings["env"]) for r in self.runs]
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """Its runs' settings with --env the comma list of their envs."""
+        return {**self.runs[0].settings, **({"env": ",".join(self.envs)} if self.packed else {})}
+
+    @property
+    def name(self) -> str:
+        """Its run's name, or its runs' with their envs in braces: 'opac2/{PointGoal2,CarGoal2}'."""
+        if not self.packed:
+            return self.runs[0].name
+        envs = "{" + ",".join(self.envs) + "}"
+        return "/".join(envs if k == "env" else part for k, part in self.runs[0].parts())
+
+    @property
+    def total_steps(self) -> int:
+        return TrainConfig(**self.settings).total_steps
+
+    def folder(self, root: pathlib.Path) -> pathlib.Path:
+        """train.py's --out: a run's own folder, or ROOT/_programs/<name but env>/<envs joined by '+'>."""
+        if not self.packed:
+            return root / self.runs[0].name
+        return root.joinpath(PROGRAMS, *(part for k, part in self.runs[0].parts() if k != "env"), "+".join(self.envs))
+
+    def run_dirs(self, root: pathlib.Path) -> list[pathlib.Path]:
+        """Its runs' folders (what --analyze reads): the program's task folders <folder>/<env> when packed."""
+        return [self.folder(root) / env for env in self.envs] if self.packed else [self.folder(root)]
+
+    def args(self, root: pathlib.Path) -> list[str]:
+        return Run(self.name, self.settings).args(self.folder(root))
 
 
 def load(path: pathlib.Path) -> tuple[dict[str, Any], list[Run]]:
@@ -85,31 +151,75 @@ def load(path: pathlib.Path) -> tuple[dict[str, Any], list[Run]]:
             validate(TrainConfig(**settings))
         except (ConfigError, TypeError) as exc:
             raise SweepError(f"{path}: run {name}: {exc}")
-        runs.append(Run(name=name, settings=settings))
+        runs.append(Run(name=name, settings=settings, keys=tuple(keys)))
     return doc, runs
 
 
-def shard(runs: list[Run], spec: str | None) -> list[Run]:
-    """Runs of slice i of n (0-based, round-robin) for a scheduler job array."""
+def pack_key(run: Run) -> tuple:
+    """What a run must share with others to train in one program with them: every setting but env,
+    and its env's action size; a run whose env is not a grid key, or is the toy task, trains alone."""
+    import envs_mjx
+
+    env = str(run.settings.get("env", TrainConfig().env))
+    if "env" not in run.keys or "," in env or env in TEST_ENVS:
+        return ("alone", run.name)
+    rest = tuple(sorted((k, repr(v)) for k, v in run.settings.items() if k != "env"))
+    return (rest, envs_mjx.action_size(env))
+
+
+def pack(runs: Sequence[Run], enabled: bool = True) -> list[Program]:
+    """The programs of a sweep, in the order of their first run: runs of one pack_key together, or
+    every run alone when packing is off."""
+    groups: dict[Any, list[Run]] = {}
+    for i, r in enumerate(runs):
+        groups.setdefault(pack_key(r) if enabled else i, []).append(r)
+    return [Program(tuple(g)) for g in groups.values()]
+
+
+def shard(items: Sequence[T], spec: str | None) -> list[T]:
+    """Slice i of n (0-based, round-robin) of the programs (or runs) for a scheduler job array."""
     if spec is None:
-        return runs
+        return list(items)
     try:
         i, n = (int(x) for x in spec.split("/"))
     except ValueError:
         raise SweepError(f"--shard expects i/n, got {spec!r}")
     if not (n > 0 and 0 <= i < n):
         raise SweepError(f"--shard {spec}: need 0 <= i < n")
-    return runs[i::n]
+    return list(items[i::n])
+
+
+def _finished(run_dir: pathlib.Path, total_steps: int) -> bool:
+    timing = rundir.read_timing(run_dir)
+    return timing is not None and timing.get("steps", 0) >= total_steps
 
 
 def status(run_dir: pathlib.Path, total_steps: int) -> str:
     """'done', 'partial' (resumable) or 'new'."""
-    timing = rundir.read_timing(run_dir)
-    if timing is not None and timing.get("steps", 0) >= total_steps:
+    if _finished(run_dir, total_steps):
         return "done"
     if rundir.is_run_dir(run_dir) and rundir.checkpoints_dir(run_dir).exists():
         return "partial"
     return "new"
+
+
+def program_status(program: Program, root: pathlib.Path) -> str:
+    """A run's status alone; a packed program is 'done' when every task folder has reached total_steps,
+    'partial' when its program.json and checkpoints exist."""
+    folder = program.folder(root)
+    if not program.packed:
+        return status(folder, program.total_steps)
+    if all(_finished(d, program.total_steps) for d in program.run_dirs(root)):
+        return "done"
+    if rundir.is_program_dir(folder) and rundir.checkpoints_dir(folder).exists():
+        return "partial"
+    return "new"
+
+
+def command(program: Program, root: pathlib.Path, st: str, extra: Sequence[str] = ()) -> list[str]:
+    """train.py's command line for a program of status `st`: a fresh run, or the resume of its folder."""
+    args = ["--resume", str(program.folder(root))] if st == "partial" else program.args(root)
+    return [sys.executable, str(ROOT / "train.py"), *args, *extra]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,7 +228,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("sweep", type=pathlib.Path)
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/sweeps"))
     p.add_argument("--dry-run", action="store_true", help="list the runs and their estimated device time")
-    p.add_argument("--shard", help="i/n: run only slice i of n")
+    p.add_argument("--shard", help="i/n: run only slice i of n of the programs")
+    p.add_argument("--no-pack", action="store_true",
+                   help="train every run alone rather than the runs that differ only in env as one program")
     p.add_argument("--analyze", action="store_true", help="make the figure's tables and plots from finished runs")
     p.add_argument("--throughput", type=pathlib.Path, default=DEFAULT_THROUGHPUT,
                    help="rate table for --dry-run (format: results/trainer/throughput.json)")
@@ -131,14 +243,14 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         doc, runs = load(a.sweep)
-        runs = shard(runs, a.shard)
+        programs = shard(pack(runs, not a.no_pack), a.shard)
     except SweepError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     root = a.out / doc["name"]
     extra = a.extra.split()
     if a.analyze:
-        dirs = [str(root / r.name) for r in runs if rundir.is_run_dir(root / r.name)]
+        dirs = [str(d) for p in programs for d in p.run_dirs(root) if rundir.is_run_dir(d)]
         if not dirs:
             print(f"error: no finished runs under {root}", file=sys.stderr)
             return 2
@@ -152,22 +264,21 @@ def main(argv: list[str] | None = None) -> int:
     if a.dry_run:
         model = estimate.Model.fit(estimate.load(a.results, a.throughput))
         device = a.device or estimate.default_device(model.data)
-        rows = [(r.name, status(root / r.name, TrainConfig(**r.settings).total_steps),
-                 model.price(estimate.plan(r.settings, device, a.engine))) for r in runs]
-        print("\n".join(estimate.report(f"{doc['name']}: {doc['figure']}", rows, device, a.engine)))
+        rows = [(p.name, program_status(p, root),
+                 model.price_program([estimate.plan(r.settings, device, a.engine) for r in p.runs])) for p in programs]
+        print("\n".join(estimate.report(f"{doc['name']}: {doc['figure']}", rows, device, a.engine,
+                                         runs=sum(len(p.runs) for p in programs))))
         return 0
-    for r in runs:
-        run_dir = root / r.name
-        st = status(run_dir, TrainConfig(**r.settings).total_steps)
+    for p in programs:
+        st = program_status(p, root)
         if st == "done":
-            print(f"skip (done): {r.name}")
+            print(f"skip (done): {p.name}")
             continue
-        cmd = [sys.executable, str(ROOT / "train.py")]
-        cmd += (["--resume", str(run_dir)] if st == "partial" else r.args(run_dir)) + extra
+        cmd = command(p, root, st, extra)
         print(("resume: " if st == "partial" else "run: ") + " ".join(cmd), flush=True)
         rc = subprocess.call(cmd)
         if rc:
-            print(f"error: run {r.name} exited with {rc}", file=sys.stderr)
+            print(f"error: {'program' if p.packed else 'run'} {p.name} exited with {rc}", file=sys.stderr)
             return rc
     return 0
 
