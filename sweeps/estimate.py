@@ -9,11 +9,10 @@ times the loop factor that the training runs under results/ measure over that su
 scale with the env's step time at the evaluator's batch; compile time is the runs' median.
 *n/a*: no figure to price it from.
 
-A packed program (several tasks, `train.py --env A,B,C`) is priced as a whole: *measured* where a
-rate matches its shape with env the comma list and members all of its members; *derived* per
-iteration as num_envs x utd updates of all its members plus, for each task, one env step of that
-task's members x num_envs envs, times the loop factor; each task's evaluations as a run's; one
-compile.
+A program (one train.py: a run alone, or runs packed as its tasks) is priced by the throughput
+model of the section "programs": its member-env-steps times a whole-wall cost per member-env-step
+that depends only on its member count, built from three measured figures cited at their constants
+(docs/performance.md, "Programs: the throughput model").
 """
 
 from __future__ import annotations
@@ -151,7 +150,7 @@ def _count_lines(path: pathlib.Path) -> int:
 
 def read_training_run(run_dir: pathlib.Path) -> TrainingRun | None:
     """A results-tree run with timing.json, config.json and a named card; None if any is missing or
-    the run was a task of a packed program."""
+    the run was a task of a packed program (its timing is the whole program's)."""
     try:
         timing = json.loads((run_dir / "timing.json").read_text())
         config = json.loads((run_dir / "config.json").read_text())
@@ -161,7 +160,7 @@ def read_training_run(run_dir: pathlib.Path) -> TrainingRun | None:
     device = card(card_file.read_text().strip() if card_file.exists() else config.get("device"))
     tc = config.get("train_config", {})
     if device is None or not timing.get("train_s") or not timing.get("steps") or "program" in config:
-        return None  # a packed program's task: its timing is the whole program's
+        return None
     _, physics = physics_parts(config.get("physics", {}).items())
     members = len(config.get("members", [])) or tc.get("num_seeds", 1)
     shape = Shape(algo=config["algo"], env=config["env"], engine=run_engine(config, device), device=device,
@@ -286,17 +285,9 @@ def update_s(data: Data, algo: str, device: str, precision: str, members: int) -
 
 def model_iteration_s(data: Data, s: Shape) -> float | None:
     """num_envs x utd updates of all members plus one env step of members x num_envs envs."""
-    return program_iteration_s(data, [s])
-
-
-def program_iteration_s(data: Data, tasks: Sequence[Shape]) -> float | None:
-    """num_envs x utd updates of all the tasks' members plus each task's env step of its members x num_envs envs."""
-    s = tasks[0]
-    upd = update_s(data, s.algo, s.device, s.precision, sum(t.members for t in tasks))  # type: ignore[arg-type,misc]
-    sims = [sim_s(data, t.env, t.engine, t.device, t.members * t.num_envs) for t in tasks]  # type: ignore[arg-type,operator]
-    if upd is None or any(t is None for t in sims):
-        return None
-    return s.num_envs * s.utd * upd + sum(sims)  # type: ignore[operator,arg-type]
+    upd = update_s(data, s.algo, s.device, s.precision, s.members)  # type: ignore[arg-type]
+    sim = sim_s(data, s.env, s.engine, s.device, s.members * s.num_envs)  # type: ignore[arg-type,operator]
+    return None if upd is None or sim is None else s.num_envs * s.utd * upd + sim  # type: ignore[operator]
 
 
 def far_outside(points: Sequence[tuple[int, float]], size: float) -> bool:
@@ -375,74 +366,96 @@ class Model:
             return None
         return p.evaluations * self.evaluation * EPISODE_STEPS * t
 
-    def _eval_seconds(self, tasks: Sequence[Plan]) -> float | None:
-        secs = [self.eval_seconds(p) for p in tasks]
-        return None if any(t is None for t in secs) else sum(secs)  # type: ignore[arg-type]
-
     def measured(self, p: Plan) -> Estimate | None:
-        return self._measured(p.shape, [p])
-
-    def _measured(self, shape: Shape, tasks: Sequence[Plan]) -> Estimate | None:
-        """From the first rate that matches `shape`, the run's or a packed program's whole one."""
-        rate = next((r for r in self.data.rates if r.shape.matches(shape)), None)
+        rate = next((r for r in self.data.rates if r.shape.matches(p.shape)), None)
         if rate is None:
             return None
-        p = tasks[0]
-        evals = p.evaluations * rate.eval_s if rate.eval_s is not None else self._eval_seconds(tasks)
+        evals = p.evaluations * rate.eval_s if rate.eval_s is not None else self.eval_seconds(p)
         comp = rate.compile_s if rate.compile_s is not None else self.compile
         if evals is None or comp is None:
             return Estimate(None, UNPRICED, "no figure for its evaluations or compile")
         return Estimate(p.end_step / rate.env_steps_per_s + evals + comp, MEASURED)
 
     def derived(self, p: Plan) -> Estimate:
-        return self.derived_program([p])
-
-    def derived_program(self, tasks: Sequence[Plan]) -> Estimate:
-        """The model for a run alone or a packed program's tasks: their iterations, evaluations and one compile."""
-        s = tasks[0].shape
-        for t in tasks:
-            if t.shape.physics:
-                return Estimate(None, UNPRICED, f"no figures for physics {t.shape.physics}")
+        s = p.shape
+        if s.physics:
+            return Estimate(None, UNPRICED, f"no figures for physics {s.physics}")
         if self.data.update_us.get((s.algo, s.device, s.precision)) is None:  # type: ignore[arg-type]
             return Estimate(None, UNPRICED, f"no update figure for {s.algo} on {s.device} at {s.precision}")
-        for t in tasks:
-            if not self.data.sim_s.get((t.shape.env, t.shape.engine, t.shape.device)):  # type: ignore[arg-type]
-                return Estimate(None, UNPRICED, f"no {t.shape.engine} sim figure for {t.shape.env} on {t.shape.device}")
-        it, evals = program_iteration_s(self.data, [t.shape for t in tasks]), self._eval_seconds(tasks)
+        if not self.data.sim_s.get((s.env, s.engine, s.device)):  # type: ignore[arg-type]
+            return Estimate(None, UNPRICED, f"no {s.engine} sim figure for {s.env} on {s.device}")
+        it, evals = model_iteration_s(self.data, s), self.eval_seconds(p)
         if self.loop is None or self.compile is None or it is None or evals is None:
             return Estimate(None, UNPRICED, "no training run to fit the loop factor on")
-        loose: dict[str, list[str]] = {}  # the envs measured at the same sizes, under one note
-        for t in tasks:
-            ts = t.shape
-            points = self.data.sim_s[(ts.env, ts.engine, ts.device)]  # type: ignore[index]
-            if any(far_outside(points, n) for n in (ts.members * ts.num_envs, t.eval_batch)):  # type: ignore[operator]
-                sizes = f"{ts.engine} sim measured at {', '.join(str(n) for n, _ in points)} envs"
-                loose.setdefault(sizes, []).append(ts.env)  # type: ignore[arg-type]
-        note = "; ".join(f"{', '.join(envs)} {sizes}" for sizes, envs in loose.items())
-        return Estimate(tasks[0].end_step / s.num_envs * self.loop * it + evals + self.compile, DERIVED,
-                        f"upper bound: {note}" if note else "")
+        points = self.data.sim_s[(s.env, s.engine, s.device)]  # type: ignore[index]
+        loose = any(far_outside(points, n) for n in (s.members * s.num_envs, p.eval_batch))  # type: ignore[operator]
+        note = f"upper bound: {s.env} {s.engine} sim measured at {', '.join(str(n) for n, _ in points)} envs"
+        return Estimate(p.end_step / s.num_envs * self.loop * it + evals + self.compile, DERIVED,
+                        note if loose else "")
 
     def price(self, p: Plan) -> Estimate:
         """A measured rate where one matches the run's shape, else the model, else n/a."""
         return self.measured(p) or self.derived(p)
 
-    def price_program(self, tasks: Sequence[Plan]) -> Estimate:
-        """A run alone as `price`; a packed program's tasks by a rate at its whole shape (its envs as a
-        comma list, all its members), else the model over its tasks, else n/a."""
-        if len(tasks) == 1:
-            return self.price(tasks[0])
-        whole = dataclasses.replace(tasks[0].shape, env=",".join(t.shape.env for t in tasks),  # type: ignore[misc]
-                                    members=sum(t.shape.members for t in tasks))  # type: ignore[misc]
-        return self._measured(whole, tasks) or self.derived_program(tasks)
+
+# ------------------------------------------------------------------------------ programs: the throughput model
+# A train.py program's whole wall-clock (compile, training, evaluations) per member-env-step, by its
+# member count: the one model of a packed program's cost. Every constant is a measured figure.
+WALL_RATE_5 = 6_600.0  # member-env-steps/s over the whole wall of a 1M-step run of 5 members on one H200 (JAX
+#   engine, 256 envs per member, utd 1): PointPush2, OPAC² 5 x 1,000,192 steps in 763 s (6,554/s) and SAC in
+#   756 s (6,615/s); results/PointPush2/{opac2,sac}/train.log ("exit 0 wall_s"), results/README.md
+UPDATE_5_US = 292.1  # µs per OPAC² update of 5 members at fp32 on an H200: the update's share of that wall;
+#   results/trainer/update_profile_h200.json, docs/performance.md ("One update")
+UPDATE_US_H100 = {5: 304.36, 20: 660.68}  # µs per OPAC² update of 5 and of 20 members at fp32 on an H100:
+#   results/trainer/update_members_h100.jsonl (20 cost 2.2x 5)
+MODEL_CARD = "H200"
+
+
+def update_exponent() -> float:
+    """k in update(M) ~ M^k, through the H100's 5- and 20-member updates: 2.2x the time for 4x the members."""
+    return math.log(UPDATE_US_H100[20] / UPDATE_US_H100[5]) / math.log(20 / 5)
+
+
+def member_step_s(members: int, utd: int = 1) -> float:
+    """Wall seconds per member-env-step of a program of `members`: the 5-member figure with its update
+    share (utd updates of all members per env step) scaled as update(M) / M; the rest (sim, buffers,
+    evaluations, compile) costs each member what it does at 5."""
+    update_5 = UPDATE_5_US * 1e-6 / 5  # per member-env-step of the measured runs (utd 1)
+    return 1.0 / WALL_RATE_5 - update_5 + utd * update_5 * (members / 5) ** (update_exponent() - 1)
+
+
+def throughput_model() -> list[str]:
+    """The model in words, with its figures, for the dry run to say what it priced programs by."""
+    share = UPDATE_5_US * 1e-6 / 5 * WALL_RATE_5
+    k = update_exponent()
+    return [f"throughput model (sweeps/estimate.py), for one {MODEL_CARD}: {WALL_RATE_5:,.0f} member-env-steps/s over "
+            f"the whole wall of a 1M-step run of 5 members (PointPush2);",
+            f"  a program of M members costs per member-env-step 1/{WALL_RATE_5:,.0f} s x ({1 - share:.2f} + "
+            f"{share:.2f} x (M/5)^{k - 1:.2f}): the update ({UPDATE_5_US:g} µs for 5 members, {share:.0%} of that wall)",
+            f"  grows as M^{k:.2f} (20 members cost {UPDATE_US_H100[20] / UPDATE_US_H100[5]:.1f}x 5 on an H100), "
+            f"the rest per member stays; algorithm, env, num_envs and engine are not in it"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ProgramCost:
+    """A program's members, member-env-steps and wall seconds by the throughput model."""
+
+    members: int
+    member_steps: int
+    seconds: float
+
+
+def program_cost(tasks: Sequence[Plan]) -> ProgramCost:
+    """One train.py process training `tasks` (a run alone, or a packed program's tasks)."""
+    members = sum(t.shape.members for t in tasks)  # type: ignore[misc]
+    member_steps = sum(t.shape.members * t.end_step for t in tasks)  # type: ignore[operator]
+    return ProgramCost(members, member_steps, member_steps * member_step_s(members, tasks[0].shape.utd))  # type: ignore[arg-type]
 
 
 # ------------------------------------------------------------------------------ the dry-run report
-def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, engine: str,
-           runs: int | None = None) -> list[str]:
-    """The dry-run lines: one per run or program (hours, basis, status, name), then the total and its
-    basis; `runs`, where more than the rows, is the runs the packed programs train."""
-    packed = runs is not None and runs != len(rows)
-    out = [title, f"  {'hours':>7}  {'basis':8s} {'status':8s} {'program' if packed else 'run'}"]
+def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, engine: str) -> list[str]:
+    """The dry-run lines: one per run (hours, basis, status, name), then the total and its basis."""
+    out = [title, f"  {'hours':>7}  {'basis':8s} {'status':8s} run"]
     for name, status, e in rows:
         hours = f"{e.seconds / 3600:7.2f}" if e.seconds is not None else f"{'n/a':>7}"
         out.append(f"  {hours}  {e.basis:8s} {status:8s} {name}" + (f"  ({e.why})" if e.why else ""))
@@ -450,10 +463,29 @@ def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, e
     total = sum(e.seconds for _, _, e in rows if e.seconds is not None)
     bounds = sum(e.basis == DERIVED and bool(e.why) for _, _, e in rows)
     left_out = f"; {counts[UNPRICED]} not priced, left out of the total" if counts[UNPRICED] else ""
-    what = f"{len(rows)} programs ({runs} runs)" if packed else f"{len(rows)} runs"
-    out.append(f"{what}, estimated device time {total / 3600:.1f} h on one {device}, {engine} engine: "
+    out.append(f"{len(rows)} runs, estimated device time {total / 3600:.1f} h on one {device}, {engine} engine: "
                f"{counts[MEASURED]} measured, {counts[DERIVED]} derived"
                + (f" ({bounds} of them upper bounds)" if bounds else "") + left_out)
+    return out
+
+
+def _total(costs: Sequence[ProgramCost]) -> str:
+    return (f"{len(costs)} programs, {sum(c.member_steps for c in costs):,} member-env-steps, "
+            f"{sum(c.seconds for c in costs) / 3600:.1f} GPU-hours")
+
+
+def program_report(rows: Sequence[tuple[str, str, ProgramCost]], unpacked: Sequence[ProgramCost],
+                   packed: Sequence[ProgramCost]) -> list[str]:
+    """The dry run's programs: one line each (member-env-steps, members, hours, status, name), the
+    model they are priced by, and the whole sweep's price with every run alone and packed."""
+    out = ["programs (one train.py each), priced by the throughput model:",
+           f"  {'member-env-steps':>16}  {'members':>7}  {'GPU-hours':>9}  {'status':8s} program"]
+    for name, status, c in rows:
+        out.append(f"  {c.member_steps:>16,}  {c.members:>7}  {c.seconds / 3600:9.2f}  {status:8s} {name}")
+    un, pk = sum(c.seconds for c in unpacked), sum(c.seconds for c in packed)
+    out += throughput_model()
+    out.append(f"unpacked: {_total(unpacked)}; packed: {_total(packed)} ({pk / un if un else 1:.2f}x); "
+               f"on one {MODEL_CARD}")
     return out
 
 

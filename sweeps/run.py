@@ -1,23 +1,16 @@
-"""Expand a sweep file into runs of train.py, pack them into programs; dry-run, shard, execute
-(skipping finished programs), analyse.
+"""Expand a sweep file into runs of train.py, packed into programs; dry-run, shard, execute (skipping
+finished runs, resuming partial ones), analyse.
 
-    python -m sweeps.run sweeps/main.toml --dry-run
-    python -m sweeps.run sweeps/main.toml --out runs/sweeps            # sequential, resumes partial programs
+    python -m sweeps.run sweeps/main.toml --dry-run                    # the runs, the programs, their price
+    python -m sweeps.run sweeps/main.toml --out runs/sweeps            # sequential; resumes partial runs
     python -m sweeps.run sweeps/main.toml --shard 3/6                  # the 4th of 6 job-array slices
     python -m sweeps.run sweeps/main.toml --analyze                    # tables and plots of the figure
+    python -m sweeps.run sweeps/main.toml --no-pack ...                # every run in a train.py of its own
 
-Runs that differ only in their env, on envs of one action size (Point and Car; Doggo apart), train
-as the tasks of one program, `train.py --env A,B,C`; `--no-pack` trains every run alone. Under
-`--out OUT`, with ROOT = OUT/<sweep name>:
-
-    ROOT/<run name>/                                   a run trained alone (e.g. ROOT/opac2/DoggoGoal2)
-    ROOT/_programs/<run name but env>/<A+B+C>/         a packed program: program.json, checkpoints/
-    ROOT/_programs/<run name but env>/<A+B+C>/<A>/     and each of its runs' folders
-
-A program is done when every run folder's timing.json reaches total_steps, partial (resumed with
-`train.py --resume` of its folder) when its checkpoints exist. Which runs pack together depends on
-the sweep file alone, so every shard of a job array agrees on the programs; the same --no-pack must
-be given to every call of one sweep, as the folders differ.
+Runs that differ only in their env, on envs of one action size (Point and Car; Doggo apart), train as
+one program, `train.py --env A,B,C`, each run's results in the folder it would have alone
+(sweeps/programs.py gives the layout and the resume rules). --shard slices the groups of runs that
+share a program (one line each in the dry run's programs), or the runs under --no-pack.
 """
 
 from __future__ import annotations
@@ -37,8 +30,9 @@ except ModuleNotFoundError:  # Python 3.10
 
 from opac2_jax.run import folder as rundir
 from opac2_jax.run.checks import validate
-from opac2_jax.run.flags import TEST_ENVS, ConfigError, TrainConfig
+from opac2_jax.run.flags import ConfigError, TrainConfig
 from sweeps import estimate
+from sweeps.programs import Group, Run, SweepError, group_status, groups, run_status, steps
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run from a checkout
 # The figures --dry-run prices runs from: training runs and benchmarks, and the rate table (sweeps/estimate.py).
@@ -46,78 +40,7 @@ DEFAULT_RESULTS = ROOT / "results"
 DEFAULT_THROUGHPUT = DEFAULT_RESULTS / "trainer" / "throughput.json"
 # Keys a sweep may set: every TrainConfig field except the run-directory plumbing.
 ALLOWED = {f.name for f in dataclasses.fields(TrainConfig)} - {"out", "resume", "overwrite", "progress"}
-PROGRAMS = "_programs"  # the packed programs' folders, under the sweep's root
 T = TypeVar("T")
-
-
-class SweepError(ValueError):
-    """A sweep file that cannot be run."""
-
-
-@dataclasses.dataclass(frozen=True)
-class Run:
-    name: str
-    settings: dict[str, Any]
-    keys: tuple[str, ...] = ()  # the grid keys the parts of its name stand for, in order
-
-    def args(self, run_dir: pathlib.Path) -> list[str]:
-        out = []
-        for k, v in sorted(self.settings.items()):
-            flag = "--" + k.replace("_", "-")
-            if isinstance(v, bool):
-                out.append(flag if v else "--no-" + k.replace("_", "-"))
-            else:
-                out += [flag, str(v)]
-        return out + ["--out", str(run_dir)]
-
-    def parts(self) -> list[tuple[str, str]]:
-        """(grid key, part of the name) pairs."""
-        return list(zip(self.keys, self.name.split("/")))
-
-
-@dataclasses.dataclass(frozen=True)
-class Program:
-    """One train.py process: one run, or runs that differ only in env packed as its tasks."""
-
-    runs: tuple[Run, ...]
-
-    @property
-    def packed(self) -> bool:
-        return len(self.runs) > 1
-
-    @property
-    def envs(self) -> list[str]:
-        return [str(r.settings["env"]) for r in self.runs]
-
-    @property
-    def settings(self) -> dict[str, Any]:
-        """Its runs' settings with --env the comma list of their envs."""
-        return {**self.runs[0].settings, **({"env": ",".join(self.envs)} if self.packed else {})}
-
-    @property
-    def name(self) -> str:
-        """Its run's name, or its runs' with their envs in braces: 'opac2/{PointGoal2,CarGoal2}'."""
-        if not self.packed:
-            return self.runs[0].name
-        envs = "{" + ",".join(self.envs) + "}"
-        return "/".join(envs if k == "env" else part for k, part in self.runs[0].parts())
-
-    @property
-    def total_steps(self) -> int:
-        return TrainConfig(**self.settings).total_steps
-
-    def folder(self, root: pathlib.Path) -> pathlib.Path:
-        """train.py's --out: a run's own folder, or ROOT/_programs/<name but env>/<envs joined by '+'>."""
-        if not self.packed:
-            return root / self.runs[0].name
-        return root.joinpath(PROGRAMS, *(part for k, part in self.runs[0].parts() if k != "env"), "+".join(self.envs))
-
-    def run_dirs(self, root: pathlib.Path) -> list[pathlib.Path]:
-        """Its runs' folders (what --analyze reads): the program's task folders <folder>/<env> when packed."""
-        return [self.folder(root) / env for env in self.envs] if self.packed else [self.folder(root)]
-
-    def args(self, root: pathlib.Path) -> list[str]:
-        return Run(self.name, self.settings).args(self.folder(root))
 
 
 def load(path: pathlib.Path) -> tuple[dict[str, Any], list[Run]]:
@@ -155,29 +78,8 @@ def load(path: pathlib.Path) -> tuple[dict[str, Any], list[Run]]:
     return doc, runs
 
 
-def pack_key(run: Run) -> tuple:
-    """What a run must share with others to train in one program with them: every setting but env,
-    and its env's action size; a run whose env is not a grid key, or is the toy task, trains alone."""
-    import envs_mjx
-
-    env = str(run.settings.get("env", TrainConfig().env))
-    if "env" not in run.keys or "," in env or env in TEST_ENVS:
-        return ("alone", run.name)
-    rest = tuple(sorted((k, repr(v)) for k, v in run.settings.items() if k != "env"))
-    return (rest, envs_mjx.action_size(env))
-
-
-def pack(runs: Sequence[Run], enabled: bool = True) -> list[Program]:
-    """The programs of a sweep, in the order of their first run: runs of one pack_key together, or
-    every run alone when packing is off."""
-    groups: dict[Any, list[Run]] = {}
-    for i, r in enumerate(runs):
-        groups.setdefault(pack_key(r) if enabled else i, []).append(r)
-    return [Program(tuple(g)) for g in groups.values()]
-
-
 def shard(items: Sequence[T], spec: str | None) -> list[T]:
-    """Slice i of n (0-based, round-robin) of the programs (or runs) for a scheduler job array."""
+    """Slice i of n (0-based, round-robin) of the groups or runs, for a scheduler job array."""
     if spec is None:
         return list(items)
     try:
@@ -189,37 +91,63 @@ def shard(items: Sequence[T], spec: str | None) -> list[T]:
     return list(items[i::n])
 
 
-def _finished(run_dir: pathlib.Path, total_steps: int) -> bool:
-    timing = rundir.read_timing(run_dir)
-    return timing is not None and timing.get("steps", 0) >= total_steps
+def owned(all_groups: Sequence[Group], spec: str | None, pack: bool) -> set[str]:
+    """Names of the groups (packing) or runs (--no-pack) of this shard: a group's program, when it
+    resumes under --no-pack, belongs to the shard of its first run."""
+    units = all_groups if pack else [Group((r,)) for g in all_groups for r in g.runs]
+    return {u.name for u in shard(units, spec)}
 
 
-def status(run_dir: pathlib.Path, total_steps: int) -> str:
-    """'done', 'partial' (resumable) or 'new'."""
-    if _finished(run_dir, total_steps):
-        return "done"
-    if rundir.is_run_dir(run_dir) and rundir.checkpoints_dir(run_dir).exists():
-        return "partial"
-    return "new"
+def shard_runs(all_groups: Sequence[Group], mine: set[str], pack: bool) -> list[tuple[Group, Run]]:
+    """This shard's runs, each with its group."""
+    return [(g, r) for g in all_groups for r in g.runs if (g.name if pack else r.name) in mine]
 
 
-def program_status(program: Program, root: pathlib.Path) -> str:
-    """A run's status alone; a packed program is 'done' when every task folder has reached total_steps,
-    'partial' when its program.json and checkpoints exist."""
-    folder = program.folder(root)
-    if not program.packed:
-        return status(folder, program.total_steps)
-    if all(_finished(d, program.total_steps) for d in program.run_dirs(root)):
-        return "done"
-    if rundir.is_program_dir(folder) and rundir.checkpoints_dir(folder).exists():
-        return "partial"
-    return "new"
+def dry_run(a: argparse.Namespace, doc: dict[str, Any], all_groups: Sequence[Group], mine: set[str],
+            root: pathlib.Path) -> list[str]:
+    """This shard's runs priced one by one (measured, derived or n/a), then its programs by the
+    throughput model, and its price with every run alone against packed."""
+    model = estimate.Model.fit(estimate.load(a.results, a.throughput))
+    device = a.device or estimate.default_device(model.data)
+    pack = not a.no_pack
+    runs = shard_runs(all_groups, mine, pack)
+    plans = {r.name: estimate.plan(r.settings, device, a.engine) for _, r in runs}
+
+    def cost(rs: Sequence[Run]) -> estimate.ProgramCost:
+        return estimate.program_cost([plans[r.name] for r in rs])
+
+    lines = estimate.report(f"{doc['name']}: {doc['figure']}",
+                            [(r.name, run_status(g, r, root), model.price(plans[r.name])) for g, r in runs],
+                            device, a.engine)
+    together = [[r for g2, r in runs if g2 is g] for g in all_groups]
+    if pack:
+        listed = [(g.name, group_status(g, root), cost(g.runs)) for g in all_groups if g.name in mine]
+    else:
+        listed = [(r.name, run_status(g, r, root), cost([r])) for g, r in runs]
+    return lines + [""] + estimate.program_report(listed, unpacked=[cost([r]) for _, r in runs],
+                                                  packed=[cost(rs) for rs in together if rs])
 
 
-def command(program: Program, root: pathlib.Path, st: str, extra: Sequence[str] = ()) -> list[str]:
-    """train.py's command line for a program of status `st`: a fresh run, or the resume of its folder."""
-    args = ["--resume", str(program.folder(root))] if st == "partial" else program.args(root)
-    return [sys.executable, str(ROOT / "train.py"), *args, *extra]
+def train(all_groups: Sequence[Group], mine: set[str], root: pathlib.Path, pack: bool, extra: Sequence[str]) -> int:
+    """Every unfinished run of this shard through train.py, one process per program; the first
+    failure's exit status."""
+    for g in all_groups:
+        if pack and g.name not in mine:
+            continue
+        done, todo = steps(g, root, pack)
+        for r in done:
+            if pack or r.name in mine:
+                print(f"skip (done): {r.name}")
+        for s in todo:
+            if not pack and s.runs[0].name not in mine:
+                continue
+            cmd = s.command(extra)
+            print(f"{s.describe()}: " + " ".join(cmd), flush=True)
+            rc = subprocess.call(cmd)
+            if rc:
+                print(f"error: {s.describe()} exited with {rc}", file=sys.stderr)
+                return rc
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,10 +155,10 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sweep", type=pathlib.Path)
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/sweeps"))
-    p.add_argument("--dry-run", action="store_true", help="list the runs and their estimated device time")
-    p.add_argument("--shard", help="i/n: run only slice i of n of the programs")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and programs and their estimated device time")
+    p.add_argument("--shard", help="i/n: only slice i of n of the groups (of the runs under --no-pack)")
     p.add_argument("--no-pack", action="store_true",
-                   help="train every run alone rather than the runs that differ only in env as one program")
+                   help="train every run in a process of its own (a program already under way still resumes whole)")
     p.add_argument("--analyze", action="store_true", help="make the figure's tables and plots from finished runs")
     p.add_argument("--throughput", type=pathlib.Path, default=DEFAULT_THROUGHPUT,
                    help="rate table for --dry-run (format: results/trainer/throughput.json)")
@@ -243,43 +171,32 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         doc, runs = load(a.sweep)
-        programs = shard(pack(runs, not a.no_pack), a.shard)
-    except SweepError as exc:
+        all_groups = groups(runs)
+        mine = owned(all_groups, a.shard, not a.no_pack)
+        root = a.out / doc["name"]
+        if a.analyze:
+            return analyze(doc, all_groups, mine, root, not a.no_pack)
+        if a.dry_run:
+            print("\n".join(dry_run(a, doc, all_groups, mine, root)))
+            return 0
+        return train(all_groups, mine, root, not a.no_pack, a.extra.split())
+    except (SweepError, rundir.RunDirError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    root = a.out / doc["name"]
-    extra = a.extra.split()
-    if a.analyze:
-        dirs = [str(d) for p in programs for d in p.run_dirs(root) if rundir.is_run_dir(d)]
-        if not dirs:
-            print(f"error: no finished runs under {root}", file=sys.stderr)
-            return 2
-        out = root / "_figure"
-        for mod in ("opac2_jax.analysis", "opac2_jax.plot"):
-            rc = subprocess.call([sys.executable, "-m", mod, *dirs, "--out", str(out)])
-            if rc:
-                return rc
-        print(f"{doc['figure']}: written to {out}")
-        return 0
-    if a.dry_run:
-        model = estimate.Model.fit(estimate.load(a.results, a.throughput))
-        device = a.device or estimate.default_device(model.data)
-        rows = [(p.name, program_status(p, root),
-                 model.price_program([estimate.plan(r.settings, device, a.engine) for r in p.runs])) for p in programs]
-        print("\n".join(estimate.report(f"{doc['name']}: {doc['figure']}", rows, device, a.engine,
-                                         runs=sum(len(p.runs) for p in programs))))
-        return 0
-    for p in programs:
-        st = program_status(p, root)
-        if st == "done":
-            print(f"skip (done): {p.name}")
-            continue
-        cmd = command(p, root, st, extra)
-        print(("resume: " if st == "partial" else "run: ") + " ".join(cmd), flush=True)
-        rc = subprocess.call(cmd)
+
+
+def analyze(doc: dict[str, Any], all_groups: Sequence[Group], mine: set[str], root: pathlib.Path, pack: bool) -> int:
+    """The figure's tables and plots from this shard's run folders that hold a run."""
+    dirs = [str(g.run_dir(root, r)) for g, r in shard_runs(all_groups, mine, pack) if rundir.is_run_dir(g.run_dir(root, r))]
+    if not dirs:
+        print(f"error: no finished runs under {root}", file=sys.stderr)
+        return 2
+    out = root / "_figure"
+    for mod in ("opac2_jax.analysis", "opac2_jax.plot"):
+        rc = subprocess.call([sys.executable, "-m", mod, *dirs, "--out", str(out)])
         if rc:
-            print(f"error: {'program' if p.packed else 'run'} {p.name} exited with {rc}", file=sys.stderr)
             return rc
+    print(f"{doc['figure']}: written to {out}")
     return 0
 
 

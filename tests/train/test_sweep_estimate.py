@@ -125,10 +125,60 @@ def test_recorded_pointgoal2_runs_ran_the_jax_engine_on_an_h200():
 
 
 def test_main_sweep_with_the_repositorys_figures(capsys, tmp_path):
-    """Warp on an H200 (the defaults): every run is priced but the Doggo's Button2 and Push2, which have no Warp figure."""
+    """Warp on an H200 (the defaults): every run is priced but the Doggo's Button2 and Push2, which have no
+    Warp figure; the throughput model prices the 27 runs alone (675M member-env-steps at 6,600/s: 28.4 h)
+    and packed into 6 programs (3 of 30 members at 119.6 µs per member-env-step, 3 of 15 at 129.1: 23.0 h)."""
     assert sweep.main([str(ROOT / "sweeps" / "main.toml"), "--dry-run", "--out", str(tmp_path)]) == 0
     lines = capsys.readouterr().out.splitlines()
-    unpriced = sorted(line.split()[3] for line in lines[2:-1] if line.split()[1] == "n/a")
+    end = next(i for i, line in enumerate(lines) if line.startswith("27 runs"))
+    unpriced = sorted(line.split()[3] for line in lines[2:end] if line.split()[1] == "n/a")
     assert unpriced == sorted(f"{a}/{e}" for a in ("opac2", "sac", "td3") for e in ("DoggoButton2", "DoggoPush2"))
-    assert lines[-1].startswith("27 runs, estimated device time") and "on one H200, warp engine: 0 measured, 21 derived" \
-        in lines[-1] and lines[-1].endswith("6 not priced, left out of the total")
+    assert "on one H200, warp engine: 0 measured, 21 derived" in lines[end] \
+        and lines[end].endswith("6 not priced, left out of the total")
+    assert lines[-1] == ("unpacked: 27 programs, 675,000,000 member-env-steps, 28.4 GPU-hours; packed: 6 programs, "
+                         "675,000,000 member-env-steps, 23.0 GPU-hours (0.81x); on one H200")
+
+
+# --------------------------------------------------------------------------- the throughput model of programs
+def test_throughput_figures_are_the_measured_ones():
+    """6,600 member-env-steps/s: the PointPush2 runs' 5 members x steps over their wall; the updates: the profiles' rows."""
+    for algo in ("opac2", "sac"):
+        run = ROOT / "results" / "PointPush2" / algo
+        wall = float((run / "train.log").read_text().split("exit 0 wall_s")[-1].split()[0])
+        rate = 5 * json.loads((run / "timing.json").read_text())["steps"] / wall
+        assert rate == pytest.approx(estimate.WALL_RATE_5, rel=0.01)
+    rows = [json.loads(line) for line in (ROOT / "results" / "trainer" / "update_members_h100.jsonl").read_text().splitlines()]
+    assert {r["members"]: r["us_per_update"] for r in rows if r["algo"] == "opac2"} == estimate.UPDATE_US_H100
+    profile = json.loads((ROOT / "results" / "trainer" / "update_profile_h200.json").read_text())
+    (row,) = [r for r in profile["configs"][0]["rows"] if (r["label"], r["algo"], r["members"]) == ("main", "opac2", 5)]
+    assert round(row["us_per_update"], 1) == estimate.UPDATE_5_US
+
+
+def test_member_cost_by_hand():
+    """5 members: the measured 1/6,600 s. 20: the update share (292.1 / 5 µs) times 660.68 / 304.36 / 4."""
+    update_5 = 292.1e-6 / 5
+    assert estimate.member_step_s(5) == pytest.approx(1 / 6600)
+    assert estimate.member_step_s(20) == pytest.approx(1 / 6600 - update_5 + update_5 * 660.68 / 304.36 / 4)
+    assert estimate.member_step_s(5, utd=2) == pytest.approx(1 / 6600 + update_5)
+
+
+def test_dry_run_prices_a_small_sweeps_programs(capsys, tmp_path):
+    """PointGoal2 and CarGoal2 pack (10 members x 1M steps at 136.14 µs per member-env-step: 1,361 s), DoggoGoal2
+    alone (5 x 1M at 151.52 µs: 758 s); alone all three cost 2,273 s."""
+    f = tmp_path / "small.toml"
+    f.write_text('name = "small"\nfigure = "test"\n[defaults]\nnum_seeds = 5\ntotal_steps = 1_000_000\n'
+                 '[grid]\nenv = ["PointGoal2", "CarGoal2", "DoggoGoal2"]\nalgo = ["opac2"]\n')
+    assert sweep.main([str(f), "--dry-run", "--out", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    start = lines.index("programs (one train.py each), priced by the throughput model:")
+    assert lines[start + 1].split() == ["member-env-steps", "members", "GPU-hours", "status", "program"]
+    assert [line.split() for line in lines[start + 2:start + 4]] == [
+        ["10,000,000", "10", "0.38", "new", "opac2/{PointGoal2,CarGoal2}"], ["5,000,000", "5", "0.21", "new", "opac2/DoggoGoal2"]]
+    assert lines[start + 4].startswith("throughput model (sweeps/estimate.py), for one H200: 6,600 member-env-steps/s")
+    assert lines[-1] == ("unpacked: 3 programs, 15,000,000 member-env-steps, 0.6 GPU-hours; packed: 2 programs, "
+                         "15,000,000 member-env-steps, 0.6 GPU-hours (0.93x); on one H200")
+    assert sweep.main([str(f), "--dry-run", "--out", str(tmp_path), "--no-pack"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    start = lines.index("programs (one train.py each), priced by the throughput model:")
+    assert [line.split()[:3] + line.split()[4:] for line in lines[start + 2:start + 5]] == [
+        ["5,000,000", "5", "0.21", f"opac2/{e}"] for e in ("PointGoal2", "CarGoal2", "DoggoGoal2")]

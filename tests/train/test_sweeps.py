@@ -7,6 +7,7 @@ import pathlib
 import pytest
 
 from sweeps import run as sweep
+from sweeps.programs import groups
 from tests.train._util import TOY_GROUP
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -41,6 +42,15 @@ def test_shards_partition_the_runs():
     assert sorted(r.name for p in parts for r in p) == sorted(r.name for r in runs)
     with pytest.raises(sweep.SweepError):
         sweep.shard(runs, "4/4")
+
+
+def test_shards_partition_the_programs_or_under_no_pack_the_runs():
+    _, runs = sweep.load(ROOT / "sweeps" / "main.toml")
+    all_groups = groups(runs)
+    packed = [sweep.owned(all_groups, f"{i}/4", pack=True) for i in range(4)]
+    assert sorted(n for p in packed for n in p) == sorted(g.name for g in all_groups) and len(all_groups) == 6
+    alone = [sweep.owned(all_groups, f"{i}/4", pack=False) for i in range(4)]
+    assert sorted(n for p in alone for n in p) == sorted(r.name for r in runs)
 
 
 def test_micro_sweep_end_to_end(tmp_path, capsys):
