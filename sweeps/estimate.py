@@ -403,7 +403,8 @@ class Model:
 # member count: the one model of a packed program's cost. Every constant is a measured figure.
 WALL_RATE_5 = 6_600.0  # member-env-steps/s over the whole wall of a 1M-step run of 5 members on one H200 (JAX
 #   engine, 256 envs per member, utd 1): PointPush2, OPAC² 5 x 1,000,192 steps in 763 s (6,554/s) and SAC in
-#   756 s (6,615/s); results/PointPush2/{opac2,sac}/train.log ("exit 0 wall_s"), results/README.md
+#   756 s (6,615/s) at 8bd6b49; results/PointPush2/{opac2,sac}/train.log ("exit 0 wall_s"), results/README.md
+#   (TD3's later run, 698 s or 7,165/s, is left out: the slower pair prices every algorithm)
 UPDATE_5_US = 292.1  # µs per OPAC² update of 5 members at fp32 on an H200: the update's share of that wall;
 #   results/trainer/update_profile_h200.json, docs/performance.md ("One update")
 UPDATE_US_H100 = {5: 304.36, 20: 660.68}  # µs per OPAC² update of 5 and of 20 members at fp32 on an H100:

@@ -64,6 +64,7 @@ class Run:
 
 
 def flags(settings: dict[str, Any]) -> list[str]:
+    """train.py's flags for sweep settings: --key value, booleans as --key / --no-key."""
     out = []
     for k, v in sorted(settings.items()):
         flag = "--" + k.replace("_", "-")
@@ -85,6 +86,7 @@ def pack_key(run: Run) -> tuple:
 
 
 def robot(env: str) -> str:
+    """The robot of a task name ('CarPush2' -> 'Car'): what names a group's folder."""
     import envs_mjx
 
     return next(r for r in envs_mjx.ROBOTS if env.startswith(r))
