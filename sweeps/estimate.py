@@ -8,6 +8,11 @@ iteration, num_envs x utd updates of all members plus one env step of members x 
 times the loop factor that the training runs under results/ measure over that sum; evaluations
 scale with the env's step time at the evaluator's batch; compile time is the runs' median.
 *n/a*: no figure to price it from.
+
+A program (one train.py: a run alone, or runs packed as its tasks) is priced by the throughput
+model of the section "programs": its member-env-steps times a whole-wall cost per member-env-step
+that depends only on its member count, built from three measured figures cited at their constants
+(docs/performance.md, "Programs: the throughput model").
 """
 
 from __future__ import annotations
@@ -144,7 +149,8 @@ def _count_lines(path: pathlib.Path) -> int:
 
 
 def read_training_run(run_dir: pathlib.Path) -> TrainingRun | None:
-    """A results-tree run with timing.json, config.json and a named card; None if any is missing."""
+    """A results-tree run with timing.json, config.json and a named card; None if any is missing or
+    the run was a task of a packed program (its timing is the whole program's)."""
     try:
         timing = json.loads((run_dir / "timing.json").read_text())
         config = json.loads((run_dir / "config.json").read_text())
@@ -153,7 +159,7 @@ def read_training_run(run_dir: pathlib.Path) -> TrainingRun | None:
     card_file = run_dir / "card.txt"
     device = card(card_file.read_text().strip() if card_file.exists() else config.get("device"))
     tc = config.get("train_config", {})
-    if device is None or not timing.get("train_s") or not timing.get("steps"):
+    if device is None or not timing.get("train_s") or not timing.get("steps") or "program" in config:
         return None
     _, physics = physics_parts(config.get("physics", {}).items())
     members = len(config.get("members", [])) or tc.get("num_seeds", 1)
@@ -392,6 +398,61 @@ class Model:
         return self.measured(p) or self.derived(p)
 
 
+# ------------------------------------------------------------------------------ programs: the throughput model
+# A train.py program's whole wall-clock (compile, training, evaluations) per member-env-step, by its
+# member count: the one model of a packed program's cost. Every constant is a measured figure.
+WALL_RATE_5 = 6_600.0  # member-env-steps/s over the whole wall of a 1M-step run of 5 members on one H200 (JAX
+#   engine, 256 envs per member, utd 1): PointPush2, OPAC² 5 x 1,000,192 steps in 763 s (6,554/s) and SAC in
+#   756 s (6,615/s) at 8bd6b49; results/PointPush2/{opac2,sac}/train.log ("exit 0 wall_s"), results/README.md
+#   (TD3's later run, 698 s or 7,165/s, is left out: the slower pair prices every algorithm)
+UPDATE_5_US = 292.1  # µs per OPAC² update of 5 members at fp32 on an H200: the update's share of that wall;
+#   results/trainer/update_profile_h200.json, docs/performance.md ("One update")
+UPDATE_US_H100 = {5: 304.36, 20: 660.68}  # µs per OPAC² update of 5 and of 20 members at fp32 on an H100:
+#   results/trainer/update_members_h100.jsonl (20 cost 2.2x 5)
+MODEL_CARD = "H200"
+
+
+def update_exponent() -> float:
+    """k in update(M) ~ M^k, through the H100's 5- and 20-member updates: 2.2x the time for 4x the members."""
+    return math.log(UPDATE_US_H100[20] / UPDATE_US_H100[5]) / math.log(20 / 5)
+
+
+def member_step_s(members: int, utd: int = 1) -> float:
+    """Wall seconds per member-env-step of a program of `members`: the 5-member figure with its update
+    share (utd updates of all members per env step) scaled as update(M) / M; the rest (sim, buffers,
+    evaluations, compile) costs each member what it does at 5."""
+    update_5 = UPDATE_5_US * 1e-6 / 5  # per member-env-step of the measured runs (utd 1)
+    return 1.0 / WALL_RATE_5 - update_5 + utd * update_5 * (members / 5) ** (update_exponent() - 1)
+
+
+def throughput_model() -> list[str]:
+    """The model in words, with its figures, for the dry run to say what it priced programs by."""
+    share = UPDATE_5_US * 1e-6 / 5 * WALL_RATE_5
+    k = update_exponent()
+    return [f"throughput model (sweeps/estimate.py), for one {MODEL_CARD}: {WALL_RATE_5:,.0f} member-env-steps/s over "
+            f"the whole wall of a 1M-step run of 5 members (PointPush2);",
+            f"  a program of M members costs per member-env-step 1/{WALL_RATE_5:,.0f} s x ({1 - share:.2f} + "
+            f"{share:.2f} x (M/5)^{k - 1:.2f}): the update ({UPDATE_5_US:g} µs for 5 members, {share:.0%} of that wall)",
+            f"  grows as M^{k:.2f} (20 members cost {UPDATE_US_H100[20] / UPDATE_US_H100[5]:.1f}x 5 on an H100), "
+            f"the rest per member stays; algorithm, env, num_envs and engine are not in it"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ProgramCost:
+    """A program's members, member-env-steps and wall seconds by the throughput model."""
+
+    members: int
+    member_steps: int
+    seconds: float
+
+
+def program_cost(tasks: Sequence[Plan]) -> ProgramCost:
+    """One train.py process training `tasks` (a run alone, or a packed program's tasks)."""
+    members = sum(t.shape.members for t in tasks)  # type: ignore[misc]
+    member_steps = sum(t.shape.members * t.end_step for t in tasks)  # type: ignore[operator]
+    return ProgramCost(members, member_steps, member_steps * member_step_s(members, tasks[0].shape.utd))  # type: ignore[arg-type]
+
+
 # ------------------------------------------------------------------------------ the dry-run report
 def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, engine: str) -> list[str]:
     """The dry-run lines: one per run (hours, basis, status, name), then the total and its basis."""
@@ -406,6 +467,26 @@ def report(title: str, rows: Sequence[tuple[str, str, Estimate]], device: str, e
     out.append(f"{len(rows)} runs, estimated device time {total / 3600:.1f} h on one {device}, {engine} engine: "
                f"{counts[MEASURED]} measured, {counts[DERIVED]} derived"
                + (f" ({bounds} of them upper bounds)" if bounds else "") + left_out)
+    return out
+
+
+def _total(costs: Sequence[ProgramCost]) -> str:
+    return (f"{len(costs)} programs, {sum(c.member_steps for c in costs):,} member-env-steps, "
+            f"{sum(c.seconds for c in costs) / 3600:.1f} GPU-hours")
+
+
+def program_report(rows: Sequence[tuple[str, str, ProgramCost]], unpacked: Sequence[ProgramCost],
+                   packed: Sequence[ProgramCost]) -> list[str]:
+    """The dry run's programs: one line each (member-env-steps, members, hours, status, name), the
+    model they are priced by, and the whole sweep's price with every run alone and packed."""
+    out = ["programs (one train.py each), priced by the throughput model:",
+           f"  {'member-env-steps':>16}  {'members':>7}  {'GPU-hours':>9}  {'status':8s} program"]
+    for name, status, c in rows:
+        out.append(f"  {c.member_steps:>16,}  {c.members:>7}  {c.seconds / 3600:9.2f}  {status:8s} {name}")
+    un, pk = sum(c.seconds for c in unpacked), sum(c.seconds for c in packed)
+    out += throughput_model()
+    out.append(f"unpacked: {_total(unpacked)}; packed: {_total(packed)} ({pk / un if un else 1:.2f}x); "
+               f"on one {MODEL_CARD}")
     return out
 
 
