@@ -18,7 +18,7 @@ from opac2_jax.run.flags import TEST_ENVS, ConfigError, TrainConfig
 from opac2_jax.run.plan import RunPlan
 from opac2_jax.run.signals import StopSignals
 from opac2_jax.run.watchdog import Watchdog
-from opac2_jax.run.write_failure import WRITE_ERRORS, WriteFailed
+from opac2_jax.run.write_failure import WriteFailed
 
 # What the compile announcement says of a Safety Gym task: on a CPU XLA's own "Very slow compile?"
 # notice (logged as an error, with no flag to turn it off) comes 2 minutes into it.
@@ -68,7 +68,7 @@ def run(cli: TrainConfig) -> pathlib.Path:
             claim.refused()
         raise
     except (WriteFailed, OSError) as exc:
-        if claim is None or (isinstance(exc, OSError) and exc.errno not in WRITE_ERRORS):
+        if claim is None or (isinstance(exc, OSError) and not claim.holds(exc.filename)):
             raise
         if not isinstance(exc, WriteFailed):  # a write outside the run folder's own writers
             exc = WriteFailed("the run folder", getattr(exc, "filename", None) or claim.run_dir, exc)
@@ -131,7 +131,6 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
     jax.config.update("jax_default_matmul_precision", plan.matmul_precision)
     from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.run.console import Progress, episode_end_step, print_config, print_summary
-    from opac2_jax.training.evaluation import Evaluator
     from opac2_jax.training.loop import DIVERGENCE_REASONS, summarize
 
     watchdog.enter("building the env")
@@ -154,9 +153,7 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
     iters = plan.loop.chunk_iterations
     trainer = build.trainer(plan, envs)
     algo = trainer.algo
-    evaluator = Evaluator(envs[0] if not plan.packed else envs, algo, plan.evaluation.episodes,
-                          plan.evaluation.q_error_horizon, plan.evaluation.batch_size,
-                          **({} if not plan.packed else {"members_per_task": [len(t.members) for t in plan.tasks]}))
+    evaluator = build.evaluator(plan, trainer)
 
     t0 = time.time()
     from opac2_jax.training.sharding import init_state, make_mesh
@@ -306,7 +303,7 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
         writer.close()
         timing = {"compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
                   "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
-                  "device": str(jax.devices()[0])}
+                  "device": str(jax.devices()[0]), "members": len(members)}  # of the whole program
         try:
             for folder in [t.run_dir for t in plan.tasks] + ([run_dir] if plan.packed else []):
                 rundir.write_timing(folder, timing, process=dist.process_index())

@@ -59,6 +59,13 @@ class Claim:
         for folder in self.folders:
             self.held.append(_lock(folder, process))
 
+    def holds(self, filename: Optional[str]) -> bool:
+        """Is `filename` (an OSError's) inside these folders? No name: has the program folder gone?"""
+        if not filename:
+            return not self.run_dir.is_dir()
+        path = pathlib.Path(filename).absolute()
+        return any(path == f.absolute() or f.absolute() in path.parents for f in self.folders)
+
     def refused(self) -> None:
         """The run is refused before training: release, then remove the directories it created, as
         far as nothing else has come into them meanwhile."""
