@@ -119,6 +119,25 @@ def test_a_program_locks_its_folder_and_each_tasks(tmp_path):
     assert not program.exists()
 
 
+def test_each_distributed_process_locks_its_own_file(tmp_path, monkeypatch):
+    """Every process of a jax.distributed run locks the folder under its index, known before JAX
+    from the launcher's variables (JAX's own, SLURM's) or, failing those, once JAX has joined."""
+    from opac2_jax.training.distributed import ENV_VARS, process_index_from_env
+
+    for name in (*ENV_VARS, "SLURM_JOB_ID", "SLURM_NTASKS", "SLURM_PROCID"):
+        monkeypatch.delenv(name, raising=False)
+    assert process_index_from_env("off") == process_index_from_env("auto") == 0
+    assert process_index_from_env("on") is None  # only JAX's cluster detection can tell
+    monkeypatch.setenv("SLURM_JOB_ID", "7")
+    monkeypatch.setenv("SLURM_NTASKS", "2")
+    monkeypatch.setenv("SLURM_PROCID", "1")
+    assert process_index_from_env("auto") == 1
+    claim = preflight.claim(TrainConfig(algo="sac", env="PointGoal2", out=tmp_path / "run"))
+    assert [held.path.name for held in claim.held] == ["writer.process1.lock"]
+    assert lock.holder(tmp_path / "run", process=1) is not None and lock.holder(tmp_path / "run") is None
+    claim.release()
+
+
 # ---------------------------------------------------------------------------------- train.py refuses early
 def test_refusals_of_the_folder_and_the_flags_come_before_jax(tmp_path):
     full = tmp_path / "full"
