@@ -203,7 +203,7 @@ def check_folder(run_dir: pathlib.Path, resume: bool, overwrite: bool) -> None:
 
 def _members(cfg: TrainConfig, task: str, first: int, algo: Any, base: Mapping[str, float]) -> tuple[Member, ...]:
     """A task's members: hyperparameter combinations × seeds, combinations outermost."""
-    import jax.numpy as jnp
+    import numpy as np  # not jax.numpy: a device array would start the backend before jax.distributed joins
 
     out = []
     for combo in cfg.members_per_seed():
@@ -211,7 +211,7 @@ def _members(cfg: TrainConfig, task: str, first: int, algo: Any, base: Mapping[s
         unknown = [k for k in values if k not in algo.hparam_fields()]
         if unknown:
             raise ConfigError(f"{cfg.algo} has no hyperparameter {unknown[0]!r}")
-        hp = algo.HParams().replace(**{k: jnp.float32(v) for k, v in values.items()})
+        hp = algo.HParams().replace(**{k: np.float32(v) for k, v in values.items()})
         resolved = {f.name: (None if math.isnan(float(getattr(hp, f.name))) else float(getattr(hp, f.name)))
                     for f in dataclasses.fields(hp)}
         for s in range(cfg.num_seeds):
