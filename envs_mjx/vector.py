@@ -38,8 +38,15 @@ class VectorEnv:
 
     def step(self, states: State, actions: jax.Array, reset_keys: jax.Array) -> tuple[State, jax.Array]:
         """Step every env; ended ones restart. `info["final_obs"]` is the real next observation."""
-        inner = states.replace(info={k: v for k, v in states.info.items() if k != "final_obs"})
-        stepped = jax.vmap(self.env.step)(inner, actions)
+        return self.auto_reset(jax.vmap(self.env.step)(self.inner(states), actions), reset_keys)
+
+    @staticmethod
+    def inner(states: State) -> State:
+        """The states as the env's own `step` takes them (without `final_obs`)."""
+        return states.replace(info={k: v for k, v in states.info.items() if k != "final_obs"})
+
+    def auto_reset(self, stepped: State, reset_keys: jax.Array) -> tuple[State, jax.Array]:
+        """The second half of `step`, for callers that step these envs in a larger vmapped call."""
         ended = jnp.logical_or(stepped.done > 0, stepped.truncated > 0)
 
         def do_reset(args):

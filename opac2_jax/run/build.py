@@ -21,6 +21,7 @@ from opac2_jax.run import flags as cfg_lib
 from opac2_jax.run import folder as rundir
 from opac2_jax.algos import Algorithm
 from opac2_jax.run.flags import ConfigError, TrainConfig
+from opac2_jax.training import eval_lanes
 from opac2_jax.training.loop import LoopSpec, LoopState, Trainer
 
 
@@ -41,9 +42,24 @@ def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
 
 
 def worlds_per_call(cfg: TrainConfig, num_members: int) -> int:
-    """Envs stepped by the largest vmapped call of a run: the training chunk's (members x num_envs) or
-    the evaluator's (members x 2 x eval_episodes: stochastic and mean-action episodes side by side)."""
-    return num_members * max(cfg.num_envs, 2 * cfg.eval_episodes)
+    """Envs stepped by the largest vmapped call of a run: the training chunk's, members x (num_envs
+    plus 2 x eval_episodes per evaluation slot: the evaluation episodes ride along in the same call),
+    or a standalone `Evaluator`'s (members x 2 x eval_episodes)."""
+    lanes = 2 * cfg.eval_episodes
+    return num_members * max(cfg.num_envs + eval_slots(cfg) * lanes, lanes)
+
+
+def episode_length(name: str) -> int:
+    """Steps of an episode of the env `name` (before building it: the loop's shape depends on it)."""
+    if name in cfg_lib.TEST_ENVS:
+        from opac2_jax.testing.toy_env import ToyPointGoal
+        return ToyPointGoal().episode_length
+    return Env.episode_length
+
+
+def eval_slots(cfg: TrainConfig) -> int:
+    """Evaluations in flight at once (`eval_lanes.slot_count`); 0 when evaluation is off."""
+    return eval_lanes.slot_count(episode_length(cfg.env), cfg.num_envs, cfg.eval_every, cfg.chunk_iterations)
 
 
 def build_members(cfg: TrainConfig) -> list[dict[str, Any]]:
@@ -85,11 +101,14 @@ def build_algorithm(cfg: TrainConfig) -> tuple[Algorithm, Any, list[dict[str, An
 
 def loop_spec(cfg: TrainConfig, **overrides: Any) -> LoopSpec:
     """The loop's static shape for `cfg`: chunks of chunk_steps // num_envs iterations, every
-    round(1 / val_fraction)-th iteration to the validation buffer; `overrides` replace fields."""
+    round(1 / val_fraction)-th iteration to the validation buffer, `eval_slots(cfg)` evaluations
+    in flight; `overrides` replace fields."""
     spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
                     val_buffer_size=cfg.val_buffer_size,
                     val_every=cfg.val_every, initial_steps=cfg.initial_steps, update_after=cfg.update_after,
-                    chunk_iterations=cfg.chunk_iterations, reset_every=cfg.reset_every)
+                    chunk_iterations=cfg.chunk_iterations, reset_every=cfg.reset_every,
+                    eval_slots=eval_slots(cfg), eval_episodes=cfg.eval_episodes,
+                    q_error_horizon=cfg.q_error_horizon)
     return dataclasses.replace(spec, **overrides)
 
 

@@ -101,9 +101,11 @@ class Progress:
         self._print(f"step {step:>9,}  " + "  ".join(
             f"{name} {_ms(m[f'train/episode_{name}'])}" for name in ("reward", "incentive", "cost")))
 
-    def log_eval(self, step: int, ev: dict[str, np.ndarray]) -> None:
+    def log_eval(self, step: int, ev: dict[str, np.ndarray], finished: int | None = None) -> None:
+        """The evaluation of the members at `step`, whose episodes ended by step `finished`."""
+        played = f"  (episodes played by step {finished:,})" if finished is not None and finished != step else ""
         self._print(f"eval {step:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}  "
-                    f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}")
+                    f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}{played}")
 
     def close(self) -> None:
         if self._bar is not None:

@@ -137,7 +137,8 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
     from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.run.console import Progress, print_config, print_summary
-    from opac2_jax.training.evaluation import Evaluator
+    from opac2_jax.run.evaluations import Evaluations, in_flight, trim_point
+    from opac2_jax.training.eval_lanes import Programs
     from opac2_jax.training.loop import DIVERGENCE_REASONS, Trainer, summarize
 
     watchdog.enter("building the env")
@@ -164,7 +165,6 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     spec = setup.loop_spec(cfg)
     iters = spec.chunk_iterations
     trainer = Trainer(env, algo, algo_config, spec)
-    evaluator = Evaluator(env, algo, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size)
 
     keys, stacked = setup.init_inputs(members, hparams)
     t0 = time.time()
@@ -177,6 +177,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     owned = dist.owned_members(mesh, len(members))  # the members whose metrics this process writes
     checkpointer = Checkpointer(run_dir, cfg.keep_checkpoints, cfg.buffer_checkpoint) if cfg.checkpoint_every else None
     resumed_from = None
+    meta: dict = {}
     if cfg.resume is not None:
         watchdog.enter("restoring the checkpoint")
         try:
@@ -216,19 +217,20 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
         for note in cfg_lib.adjustments(cfg, step):
             print(f"[opac2-jax] {note}", flush=True)
     next_eval = _next_multiple(step, cfg.eval_every)
-    will_eval = bool(cfg.eval_every) and step < end_step  # every run ends with an evaluation
-    if resumed_from is not None and cfg.eval_every and resumed_from % cfg.eval_every:
-        for f in writer.eval:  # the final evaluation of the stopped run, off the schedule of an uninterrupted one
-            f.trim(resumed_from - 1)
+    will_eval = trainer.lanes is not None  # every run ends with an evaluation
+    programs = Programs(trainer.lanes, state, mesh) if will_eval else None
+    if resumed_from is not None and will_eval:
+        keep = trim_point(resumed_from, in_flight(state), not (meta or {}).get("eval_slots", True), cfg.eval_every)
+        for f in writer.eval:  # written again when they finish
+            f.trim(keep)
 
     t_compile = time.time()
-    eval_key = jax.random.PRNGKey(cfg.seed + 1_000_003)
-    eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
     watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
     if primary:
         print(f"[opac2-jax] compiling the chunk{' and the evaluation' if will_eval else ''}: this "
               f"{'takes a few seconds' if cfg.env in cfg_lib.TEST_ENVS else _COMPILE_TIME}", flush=True)
-    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, mesh, with_eval=will_eval)
+    chunk = compile_programs(trainer, programs, state, np.asarray(jax.random.split(jax.random.PRNGKey(0),
+                                                                                 len(members))), mesh)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
           f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
@@ -237,9 +239,8 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
                      resume_hint=f"resume with: python train.py --resume {run_dir}")
     next_ckpt = _next_multiple(step, cfg.checkpoint_every)
     train_s = 0.0
-    eval_s = 0.0
     progress = Progress(end_step, step, enabled=cfg.progress and primary, quiet=not primary)
-    final_eval: list[dict] | None = None
+    evals = Evaluations(programs, cfg.seed, len(members), owned, writer, progress, t0) if will_eval else None
     reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
     stop = False
     sizer = CallSizer(iters)
@@ -259,6 +260,11 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
                 rows.append({k: v[:count] for k, v in per_iter.items()})
                 step += count * cfg.num_envs
                 progress.advance(step)
+                if evals:  # those whose episodes ended in this call
+                    state = evals.collect(state, step)
+            if cfg.eval_every and step >= next_eval:  # its episodes are played by the next iterations
+                state = evals.start(state, step)
+                next_eval = _next_multiple(step, cfg.eval_every)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # nan-means of metrics with no finite value
                 metrics = summarize({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}, xp=np)
@@ -273,16 +279,6 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
             writer.write("train", step, dist.rows(metrics, owned))
             progress.update(step, metrics)
             stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
-            if cfg.eval_every and (step >= next_eval or (step >= end_step and not stop)):
-                te = time.time()
-                eval_keys = np.asarray(jax.random.split(jax.random.fold_in(eval_key, step), len(members)))
-                ev = dist.gather(evaluate(state.members.train, state.members.val_buffer, eval_keys))
-                ev["time"] = np.full(len(members), time.time() - t0)
-                eval_s += time.time() - te
-                final_eval = dist.rows(ev, range(len(members)))
-                writer.write("eval", step, dist.rows(ev, owned))
-                progress.log_eval(step, ev)
-                next_eval = _next_multiple(step, cfg.eval_every)
             newly = [k for k in np.flatnonzero(diverged > 0) if k not in reported]
             for k in newly:
                 reported.add(k)
@@ -299,11 +295,14 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
                 raise FloatingPointError(
                     f"member(s) {newly} diverged; checkpoint written at step {step}. Rerun with "
                     f"--resume {run_dir} --drop-diverged to continue with the healthy members")
+        if evals and not stop:  # after the last checkpoint, which holds the evaluations in flight
+            state = evals.finish(state, step)
     finally:
         progress.close()
         writer.close()
         rundir.write_timing(run_dir, {
-            "compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
+            "compile_s": compile_s, "train_s": train_s, "eval_s": evals.drain_s if evals else 0.0,
+            "eval_drain_steps": evals.drain_steps if evals else 0, "steps": step,
             "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
             "device": str(jax.devices()[0]),
         }, process=dist.process_index())
@@ -312,7 +311,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     if primary and stop:
         print(f"[opac2-jax] stopped at step {step}. Resume with: python train.py --resume {run_dir}", flush=True)
     elif primary:
-        print_summary(members, final_eval, run_dir, compile_s, train_s, step)
+        print_summary(members, evals.final if evals else None, run_dir, compile_s, train_s, step)
     return run_dir
 
 
@@ -342,22 +341,25 @@ def _next_multiple(step: int, every: int) -> int:
     return (step // every + 1) * every if every else math.inf
 
 
-def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, mesh: Any, with_eval: bool):
-    """Compile the training chunk and the evaluation side by side, before the first chunk runs.
+def compile_programs(trainer: Any, programs: Any, state: Any, eval_keys: np.ndarray | None, mesh: Any):
+    """Compile the training chunk and the evaluation programs side by side, before the first chunk runs.
 
-    XLA compiles outside the GIL, so two threads overlap the two compiles (on the GPU runs of
-    results/README.md the evaluation alone took over a minute to compile, inside the first eval).
-    The two are traced and lowered first, one after the other: tracing holds the GIL anyway, and
-    two traces interleaved by threads lower to programs that differ from run to run in how shared
-    sub-functions are laid out, so the compilation cache would miss them.
-    Returns (chunk, evaluate); evaluate is None when evaluation is off."""
+    XLA compiles outside the GIL, so threads overlap the compiles (on the GPU runs of
+    results/README.md an evaluation program alone took over a minute to compile). They are traced
+    and lowered first, one after the other: tracing holds the GIL anyway, and traces interleaved
+    by threads lower to programs that differ from run to run in how shared sub-functions are laid
+    out, so the compilation cache would miss them. Returns the chunk; `programs` (None when
+    evaluation is off) gets its compiled start, collect and drain."""
     from concurrent.futures import ThreadPoolExecutor
 
     from opac2_jax.training.sharding import iterations_program
 
-    lowered = [iterations_program(trainer, state, mesh).lower(state, np.int32(0))]
-    if with_eval:
-        lowered.append(evaluator.evaluate.lower(state.members.train, state.members.val_buffer, eval_keys))
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        compiled = [pool.submit(program.compile) for program in lowered]
-        return compiled[0].result(), (compiled[1].result() if with_eval else None)
+    lowered = {"chunk": iterations_program(trainer, state, mesh).lower(state, np.int32(0))}
+    if programs is not None:
+        lowered.update(programs.lowered(state, eval_keys))
+    with ThreadPoolExecutor(max_workers=len(lowered)) as pool:
+        compiled = {name: pool.submit(program.compile) for name, program in lowered.items()}
+        compiled = {name: future.result() for name, future in compiled.items()}
+    if programs is not None:
+        programs.use(compiled)
+    return compiled["chunk"]

@@ -11,6 +11,8 @@ programs from the compilation cache instead of compiling them again.
 Buffers are a separate item so they can be left out (`--no-buffer-checkpoint`), at the price of
 an inexact resume. A single-process save also lists every file's size (`sizes.json`), so a step cut
 short later (a full disk, a partial copy) is refused before orbax reads it.
+A checkpoint written before the loop state held evaluation slots restores with idle slots
+(`eval_lanes.strip`/`refill`); its meta then says `"eval_slots": false`.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from opac2_jax.run import folder as rundir
+from opac2_jax.training import eval_lanes
 from opac2_jax.training.loop import LoopState
 
 
@@ -136,11 +139,16 @@ class Checkpointer:
         if step is None:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
         _check_sizes(self._step_dir(step))
-        core_t, buffers_t = _split(template)
         try:
             meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         except Exception as exc:  # orbax raises many types for corrupt data
             raise CheckpointError(f"checkpoint {step} in {self.directory} is unreadable: {_first_line(exc)}") from exc
+        full = template
+        legacy = template.eval_clock is not None and meta.get("signature") == _signature(
+            _split(eval_lanes.strip(template))[0])
+        if legacy:  # written before the state held evaluation slots
+            template = eval_lanes.strip(template)
+        core_t, buffers_t = _split(template)
         if meta.get("signature") != _signature(core_t):
             raise CheckpointError(f"checkpoint {step} in {self.directory} belongs to a different configuration "
                                   "(array shapes differ)")
@@ -154,7 +162,8 @@ class Checkpointer:
         core = _from_items(core_t, restored["state"])
         buffers = _from_items(buffers_t, restored["buffers"]) if meta.get("buffers") else buffers_t
         members = core.members.replace(buffer=buffers["buffer"], val_buffer=buffers["val_buffer"])
-        return core.replace(members=members), meta
+        state = core.replace(members=members)
+        return (eval_lanes.refill(state, full), {**meta, "eval_slots": False}) if legacy else (state, meta)
 
     def close(self) -> None:
         self.manager.close()

@@ -55,8 +55,74 @@ def validation_td(algo: Algorithm, train: Any, val_buffer: Any, key: jax.Array, 
     }
 
 
+def deterministic_lanes(episodes: int) -> jax.Array:
+    """Which of the 2 x `episodes` lanes act with the mean action: the second half."""
+    return jnp.arange(2 * episodes) >= episodes
+
+
+def episode_start(env: Env, key: jax.Array, episodes: int) -> tuple[Any, jax.Array, jax.Array]:
+    """An evaluation's fresh env states (2 x `episodes`), its per-step keys [episode_length] and its
+    validation-TD key, all drawn from the member's evaluation key."""
+    k_reset, k_run, k_td = jax.random.split(key, 3)
+    state = jax.vmap(env.reset)(jax.random.split(k_reset, 2 * episodes))
+    return state, jax.random.split(k_run, env.episode_length), k_td
+
+
+def lane_actions(algo: Algorithm, train: Any, obs: jax.Array, key: jax.Array,
+                 det: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """One step's actions of the evaluation lanes (stochastic or mean action per lane) and Q(s, a)."""
+    keys = jax.random.split(key, 2)
+    a_sto = algo.act(train, obs, keys[0], False)
+    a_det = algo.act(train, obs, keys[1], True)
+    action = jnp.where(det[:, None], a_det, a_sto)
+    return action, algo.q_estimate(train, obs, action)
+
+
+def lane_record(nxt: Any, alive: jax.Array, q: dict[str, jax.Array]) -> tuple[dict[str, Any], jax.Array]:
+    """What the metrics keep of one step (masked by `alive`, 0 after a lane's episode ended) and the next mask."""
+    rec = {"incentive": nxt.reward * alive, "cost": nxt.cost * alive,
+           "goals": nxt.metrics["goal_met"].astype(jnp.float32) * alive, "alive": alive,
+           "terminated": nxt.done, "q": q}
+    return rec, alive * (1.0 - jnp.maximum(nxt.done, nxt.truncated))
+
+
+def episode_metrics(traj: dict[str, Any], hparams: Any, episodes: int, horizon: int,
+                    score_deterministic: bool) -> dict[str, jax.Array]:
+    """The evaluation's metrics and Q diagnostics from its records, each [episode_length, 2 x episodes]."""
+    det, n, h = deterministic_lanes(episodes), episodes, horizon
+    reward = traj["incentive"] - hparams.beta * traj["cost"]
+    out = {}
+    for prefix, mask in (("eval", ~det), ("eval_det", det)):
+        w = mask.astype(jnp.float32) / n
+        out[f"{prefix}/reward"] = (reward.sum(0) * w).sum()
+        out[f"{prefix}/incentive"] = (traj["incentive"].sum(0) * w).sum()
+        out[f"{prefix}/cost"] = (traj["cost"].sum(0) * w).sum()
+        out[f"{prefix}/goals"] = (traj["goals"].sum(0) * w).sum()
+        out[f"{prefix}/length"] = (traj["alive"].sum(0) * w).sum()
+
+    g = discounted_returns(reward, traj["terminated"], hparams.gamma)
+    scored = (det == score_deterministic).astype(jnp.float32)
+    weight = traj["alive"][:h] * scored[None, :]
+    total = jnp.maximum(weight.sum(), 1.0)
+    mc = g[:h]
+    out["diag/mc_return"] = (mc * weight).sum() / total
+    abs_mc = (jnp.abs(mc) * weight).sum() / total
+    for name, q in traj["q"].items():
+        err = ((q[:h] - mc) * weight).sum() / total
+        tag = "q" if name == "q" else name
+        out[f"diag/{tag}_error"] = err
+        if name == "q":
+            out["diag/q_abs_error"] = (jnp.abs(q[:h] - mc) * weight).sum() / total
+            out["diag/q_error_norm"] = err / jnp.maximum(abs_mc, 1e-6)
+            out["diag/q_mean"] = (q[:h] * weight).sum() / total
+    return out
+
+
 class Evaluator:
-    """Jitted evaluation of all members at once; returns a dict of [members] arrays."""
+    """Jitted evaluation of all members at once, as one rollout; returns a dict of [members] arrays.
+
+    train.py steps the same episodes inside the training iterations instead
+    (`opac2_jax.training.eval_lanes`); both are built from the functions above."""
 
     def __init__(self, env: Env, algo: Algorithm, episodes: int, q_error_horizon: int, batch_size: int):
         self.env = env
@@ -68,53 +134,17 @@ class Evaluator:
         self.evaluate = jax.jit(jax.vmap(self._member))
 
     def _member(self, train: Any, val_buffer: Any, key: jax.Array) -> dict[str, jax.Array]:
-        n = self.episodes
-        det = jnp.arange(2 * n) >= n
-        k_reset, k_run, k_td = jax.random.split(key, 3)
-        state = jax.vmap(self.env.reset)(jax.random.split(k_reset, 2 * n))
+        det = deterministic_lanes(self.episodes)
+        state, step_keys, k_td = episode_start(self.env, key, self.episodes)
 
         def body(carry, k):
             st, alive = carry
-            keys = jax.random.split(k, 2)
-            a_sto = self.algo.act(train, st.obs, keys[0], False)
-            a_det = self.algo.act(train, st.obs, keys[1], True)
-            action = jnp.where(det[:, None], a_det, a_sto)
-            q = self.algo.q_estimate(train, st.obs, action)
+            action, q = lane_actions(self.algo, train, st.obs, k, det)
             nxt = jax.vmap(self.env.step)(st, action)
-            rec = {"incentive": nxt.reward * alive, "cost": nxt.cost * alive,
-                   "goals": nxt.metrics["goal_met"].astype(jnp.float32) * alive, "alive": alive,
-                   "terminated": nxt.done, "q": q}
-            alive = alive * (1.0 - jnp.maximum(nxt.done, nxt.truncated))
+            rec, alive = lane_record(nxt, alive, q)
             return (nxt, alive), rec
 
-        _, traj = jax.lax.scan(body, (state, jnp.ones((2 * n,), jnp.float32)), jax.random.split(k_run, self.env.episode_length))
-        beta = train.hparams.beta
-        gamma = train.hparams.gamma
-        reward = traj["incentive"] - beta * traj["cost"]
-        out = {}
-        for prefix, mask in (("eval", ~det), ("eval_det", det)):
-            w = mask.astype(jnp.float32) / n
-            out[f"{prefix}/reward"] = (reward.sum(0) * w).sum()
-            out[f"{prefix}/incentive"] = (traj["incentive"].sum(0) * w).sum()
-            out[f"{prefix}/cost"] = (traj["cost"].sum(0) * w).sum()
-            out[f"{prefix}/goals"] = (traj["goals"].sum(0) * w).sum()
-            out[f"{prefix}/length"] = (traj["alive"].sum(0) * w).sum()
-
-        g = discounted_returns(reward, traj["terminated"], gamma)
-        scored = (det == self.score_deterministic).astype(jnp.float32)
-        h = self.horizon
-        weight = traj["alive"][:h] * scored[None, :]
-        total = jnp.maximum(weight.sum(), 1.0)
-        mc = g[:h]
-        out["diag/mc_return"] = (mc * weight).sum() / total
-        abs_mc = (jnp.abs(mc) * weight).sum() / total
-        for name, q in traj["q"].items():
-            err = ((q[:h] - mc) * weight).sum() / total
-            tag = "q" if name == "q" else name
-            out[f"diag/{tag}_error"] = err
-            if name == "q":
-                out["diag/q_abs_error"] = (jnp.abs(q[:h] - mc) * weight).sum() / total
-                out["diag/q_error_norm"] = err / jnp.maximum(abs_mc, 1e-6)
-                out["diag/q_mean"] = (q[:h] * weight).sum() / total
+        _, traj = jax.lax.scan(body, (state, jnp.ones((2 * self.episodes,), jnp.float32)), step_keys)
+        out = episode_metrics(traj, train.hparams, self.episodes, self.horizon, self.score_deterministic)
         out.update(validation_td(self.algo, train, val_buffer, k_td, self.batch_size))
         return out

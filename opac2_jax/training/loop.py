@@ -23,6 +23,7 @@ from envs_mjx.env import Env, State
 from envs_mjx.vector import VectorEnv
 from opac2_jax import buffer as buffer_lib
 from opac2_jax.algos import Algorithm
+from opac2_jax.training import eval_lanes
 
 
 @struct.dataclass
@@ -42,6 +43,7 @@ class MemberState:
     # Divergence guard: 0 while healthy, else why the member was frozen (see DIVERGENCE_REASONS) and when.
     diverged: jax.Array
     diverged_step: jax.Array
+    evals: Any = None  # eval_lanes.Slots: the evaluations in flight (None without evaluation)
 
 
 DIVERGENCE_REASONS = {1: "a loss or parameter became non-finite", 2: "the env state (observation) became non-finite",
@@ -56,6 +58,7 @@ class LoopState:
     members: MemberState
     step: jax.Array  # env steps per member so far
     iteration: jax.Array
+    eval_clock: Any = None  # eval_lanes.Clock of the members' evaluation slots
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +75,9 @@ class LoopSpec:
     update_after: int
     chunk_iterations: int
     reset_every: int = 0
+    eval_slots: int = 0  # evaluations in flight at once, stepped inside the iterations (0: none)
+    eval_episodes: int = 1  # per member and mode (stochastic and mean action)
+    q_error_horizon: int = 500
 
 
 def _nan_like_output(fn: Callable, *args) -> Any:
@@ -88,6 +94,8 @@ class Trainer:
         self.algo = algo
         self.algo_config = algo_config
         self.spec = spec
+        self.lanes = (eval_lanes.Lanes(env, algo, spec.eval_slots, spec.eval_episodes, spec.q_error_horizon,
+                                       spec.batch_size) if spec.eval_slots > 0 else None)
         self.init = jax.jit(self._init)
         self.chunk = jax.jit(self._chunk, donate_argnums=0)
         self.iterations = jax.jit(self._iterations, donate_argnums=0)
@@ -99,18 +107,21 @@ class Trainer:
         train = self.algo.init(k_algo, obs_size, act_size, self.algo_config, hparams)
         env_state, reset_keys = self.venv.reset(k_env)
         zeros = jnp.zeros((self.spec.num_envs,), jnp.float32)
+        val_buffer = buffer_lib.init(max(self.spec.val_buffer_size, 1), obs_size, act_size)
         return MemberState(
             train=train,
             buffer=buffer_lib.init(self.spec.buffer_size, obs_size, act_size),
-            val_buffer=buffer_lib.init(max(self.spec.val_buffer_size, 1), obs_size, act_size),
+            val_buffer=val_buffer,
             env=env_state, reset_keys=reset_keys, key=k_run,
             ep_incentive=zeros, ep_cost=zeros, ep_goals=zeros, ep_length=zeros,
             diverged=jnp.zeros((), jnp.int32), diverged_step=jnp.full((), -1, jnp.int32),
+            evals=self.lanes.init_member(train, val_buffer) if self.lanes else None,
         )
 
     def _init(self, keys: jax.Array, hparams: Any) -> LoopState:
         members = jax.vmap(self._init_member)(keys, hparams)
-        return LoopState(members=members, step=jnp.zeros((), jnp.int32), iteration=jnp.zeros((), jnp.int32))
+        return LoopState(members=members, step=jnp.zeros((), jnp.int32), iteration=jnp.zeros((), jnp.int32),
+                         eval_clock=self.lanes.init_clock() if self.lanes else None)
 
     # ------------------------------------------------------------------ one iteration
     def _act(self, members: MemberState, keys: jax.Array, explore: jax.Array) -> jax.Array:
@@ -124,12 +135,17 @@ class Trainer:
 
         return jax.lax.cond(explore, uniform, policy, None)
 
-    def _env_step(self, members: MemberState, actions: jax.Array) -> tuple[MemberState, dict]:
+    def _env_step(self, members: MemberState, actions: jax.Array, clock: Any = None) -> tuple[MemberState, dict]:
         num_members = actions.shape[0]
         flat = lambda x: x.reshape((num_members * self.spec.num_envs,) + x.shape[2:])
         unflat = lambda x: x.reshape((num_members, self.spec.num_envs) + x.shape[1:])
-        states, reset_keys = self.venv.step(
-            jax.tree.map(flat, members.env), flat(actions), flat(members.reset_keys))
+        inner = self.venv.inner(jax.tree.map(flat, members.env))
+        if self.lanes is None:
+            stepped = jax.vmap(self.env.step)(inner, flat(actions))
+        else:  # the evaluation lanes ride along in the same call
+            stepped, evals = self.lanes.step_along(inner, flat(actions), members.evals, clock)
+            members = members.replace(evals=evals)
+        states, reset_keys = self.venv.auto_reset(stepped, flat(members.reset_keys))
         states, reset_keys = jax.tree.map(unflat, states), unflat(reset_keys)
         ended = jnp.logical_or(states.done > 0, states.truncated > 0)
         goal = states.metrics["goal_met"].astype(jnp.float32)
@@ -244,7 +260,8 @@ class Trainer:
             actions = self._act(members, split[:, 1], explore)
         obs = members.env.obs
         with jax.named_scope("env_step"):
-            members, episode = self._env_step(members, actions)
+            members, episode = self._env_step(members, actions, state.eval_clock)
+        clock = self.lanes.advance(state.eval_clock) if self.lanes else None
         to_val = (state.iteration % max(spec.val_every, 1) == 0) if spec.val_every > 0 else jnp.array(False)
         with jax.named_scope("store"):
             members = self._store(members, obs, actions, to_val)
@@ -255,7 +272,8 @@ class Trainer:
         members = self._reset_networks(members, split[:, 3], state.step, step)
         with jax.named_scope("guard_env"):
             members = self._guard_env(members, step)
-        return LoopState(members=members, step=step, iteration=state.iteration + 1), {**metrics, **episode}
+        return (LoopState(members=members, step=step, iteration=state.iteration + 1, eval_clock=clock),
+                {**metrics, **episode})
 
     def _chunk(self, state: LoopState) -> tuple[LoopState, dict]:
         """Run `chunk_iterations` iterations; return per-member metrics summed/averaged over the chunk."""

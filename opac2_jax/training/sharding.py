@@ -61,7 +61,8 @@ def state_shardings(abstract_state: Any, mesh: Mesh) -> Any:
     split = NamedSharding(mesh, P("members"))
     whole = NamedSharding(mesh, P())
     members = jax.tree.map(lambda _: split, abstract_state.members)
-    return abstract_state.replace(members=members, step=whole, iteration=whole)
+    return abstract_state.replace(members=members, step=whole, iteration=whole,
+                                  eval_clock=jax.tree.map(lambda _: whole, abstract_state.eval_clock))
 
 
 def init_state(trainer: Any, keys: Any, hparams: Any, mesh: Mesh | None) -> Any:
