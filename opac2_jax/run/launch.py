@@ -1,8 +1,7 @@
-"""What `train.py` does: resolve the config, build the run, loop over chunks, write the run directory."""
+"""What `train.py` does: resolve the plan, build the run, loop over chunks, write the run folders."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import pathlib
 import shutil
@@ -13,9 +12,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from opac2_jax.run import flags as cfg_lib
 from opac2_jax.run import folder as rundir
-from opac2_jax.run.flags import ConfigError, TrainConfig, config_from_json, config_to_json
+from opac2_jax.run import plan as plan_lib
+from opac2_jax.run.flags import TEST_ENVS, ConfigError, TrainConfig
+from opac2_jax.run.plan import RunPlan
 from opac2_jax.run.signals import StopSignals
 from opac2_jax.run.watchdog import Watchdog
 
@@ -24,46 +24,11 @@ from opac2_jax.run.watchdog import Watchdog
 _COMPILE_TIME = ("usually takes 1-5 minutes on a CPU, about a minute on a GPU (XLA may print \"Very slow compile?\" "
                  "meanwhile: a notice, not an error)")
 
-# Settings that may differ between a run and its resume.
-RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
-             "distributed", "first_chunk_timeout"}
 
-
-# ---------------------------------------------------------------------------------- config & run directory
-def resolve_resume(cli: TrainConfig) -> TrainConfig:
-    """The saved config of RUN_DIR, with only the settings that may change taken from the command line."""
-    run_dir = cli.resume
-    try:
-        saved = config_from_json(rundir.read_config(run_dir)["train_config"])
-    except rundir.RunDirError as exc:
-        raise ConfigError(f"--resume: {exc}")
-    except (KeyError, TypeError) as exc:
-        raise ConfigError(f"--resume {run_dir}: config.json is unreadable ({type(exc).__name__})")
-    default = TrainConfig()
-    for f in {f.name for f in dataclasses.fields(TrainConfig)} - RESUMABLE:
-        given, kept = getattr(cli, f), getattr(saved, f)
-        if given != getattr(default, f) and given != kept:
-            raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
-    return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
-                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
-                               first_chunk_timeout=cli.first_chunk_timeout,
-                               # the saved topology unless the command line names another
-                               devices=cli.devices if cli.devices != default.devices else saved.devices,
-                               distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
-                               total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
-
-
-def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
-    """Choose and check the run directory; refuse to clobber an existing run. With modify=False
-    only the checks run (the other processes of a jax.distributed run; process 0 prepares)."""
-    run_dir = cfg.out or pathlib.Path("runs") / f"{cfg.env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
-    if cfg.resume is None and run_dir.exists() and any(run_dir.iterdir()):
-        if not cfg.overwrite:
-            raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
-        if not rundir.is_run_dir(run_dir):
-            raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
-    if not modify:
-        return run_dir
+def prepare_folders(plan: RunPlan) -> None:
+    """Create (or, with --overwrite, empty) the program's folder and its tasks' folders; ConfigError
+    where the folder cannot be written."""
+    run_dir = plan.run_dir
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         probe = run_dir / ".write_test"
@@ -71,35 +36,26 @@ def prepare_run_dir(cfg: TrainConfig, modify: bool = True) -> pathlib.Path:
         probe.unlink()
     except OSError as exc:
         raise ConfigError(f"--out {run_dir} is not writable: {exc.strerror or exc}")
-    if cfg.resume is None and cfg.overwrite:
-        import shutil
+    if not plan.resume and plan.overwrite:
         for child in run_dir.iterdir():
             shutil.rmtree(child) if child.is_dir() else child.unlink()
-    return run_dir
-
-
-def checked_config(cli: TrainConfig) -> tuple[TrainConfig, dict[str, Any]]:
-    """The config a command line runs (the saved one for --resume) and its --physics options, every
-    value within its domain; ConfigError before anything is built or written."""
-    if cli.resume is not None:
-        cfg_lib.check_domains(cli)  # the command line's own values, before the resume merges them
-    cfg = resolve_resume(cli) if cli.resume is not None else cli
-    cfg_lib.validate(cfg)  # checks the domains of what runs
-    return cfg, cfg_lib.physics_options(cfg.physics)
+    for task in plan.tasks:
+        task.run_dir.mkdir(parents=True, exist_ok=True)
 
 
 # ---------------------------------------------------------------------------------- the run
-def run(cfg: TrainConfig) -> pathlib.Path:
-    """Train; returns the run directory. Raises ConfigError for bad input before writing anything.
+def run(cli: TrainConfig) -> pathlib.Path:
+    """Train; returns the program's folder (the run folder of a single task). Raises ConfigError for
+    bad input before writing anything.
 
     Stop signals are answered from the first line on (`opac2_jax.run.signals`): during start-up by
     ending the process at once, while training by stopping after the current chunk."""
     stopper = StopSignals()
     try:
-        cfg, physics = checked_config(cfg)
-        watchdog = Watchdog(cfg.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
+        plan = plan_lib.resolve(cli)
+        watchdog = Watchdog(plan.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
         try:
-            return _run(cfg, physics, watchdog, stopper)
+            return _run(plan, watchdog, stopper)
         finally:
             watchdog.finish()
     finally:
@@ -119,7 +75,26 @@ def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
     return cleanup
 
 
-def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper: StopSignals) -> pathlib.Path:
+def _records(plan: RunPlan, devices: int, processes: int, device: str, precision: str) -> list[dict[str, Any]]:
+    """config.json of each task's run folder; a packed program's name their program folder."""
+    out = []
+    for task in plan.tasks:
+        record = rundir.config_record(dict(task.flags), dict(task.physics), task.algo_config,
+                                      [m.record() for m in task.members], devices=devices, processes=processes,
+                                      device=device, matmul_precision=precision)
+        if plan.packed:
+            record["program"] = ".."
+        out.append(record)
+    return out
+
+
+def _program_record(plan: RunPlan) -> dict[str, Any]:
+    return {"train_config": dict(plan.flags),
+            "tasks": [{"env": t.env, "dir": t.run_dir.name, "members": [t.members[0].index, len(t.members)]}
+                      for t in plan.tasks]}
+
+
+def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Path:
     """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
     from opac2_jax.training import cpu_pool
 
@@ -128,57 +103,57 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     import jax
 
     from opac2_jax.training import distributed as dist
-    from opac2_jax.run import build as setup
+    from opac2_jax.run import build
 
-    dist.initialize(cfg.distributed)  # before anything touches a device
+    dist.initialize(plan.distributed)  # before anything touches a device
+    plan = plan_lib.for_backend(plan, jax.default_backend())  # --eval-mode auto decided for the device
 
     # TF32 matmuls (XLA's "default" on Ampere and newer GPUs) change results run to run in the last
     # bits and compound over millions of updates; the default here is full fp32.
-    jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
+    jax.config.update("jax_default_matmul_precision", plan.matmul_precision)
     from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
-    from opac2_jax.run.console import Progress, print_config, print_summary
-    from opac2_jax.run.evaluations import Evaluations, in_flight, trim_point
+    from opac2_jax.run.console import Progress, episode_end_step, print_config, print_summary
+    from opac2_jax.run.evaluations import Evaluations, Rollouts, in_flight, trim_point
     from opac2_jax.training.eval_lanes import Programs
-    from opac2_jax.training.loop import DIVERGENCE_REASONS, Trainer, summarize
+    from opac2_jax.training.loop import DIVERGENCE_REASONS, summarize
 
     watchdog.enter("building the env")
-    algo, algo_config, members, hparams = setup.build_algorithm(cfg)
-    env = setup.make_env(cfg.env, physics, setup.worlds_per_call(cfg, len(members)))
-    if cfg.resume is not None:
-        run_dir = cfg.resume
-        if not rundir.checkpoints_dir(run_dir).exists():
-            raise ConfigError(f"--resume {run_dir}: no checkpoints directory")
+    envs = build.task_envs(plan)
+    members = plan.members
+    run_dir = plan.run_dir
     # Every process checks the directory (a shared filesystem), so bad input fails everywhere at once;
     # then process 0 alone creates or clears it while the others wait.
-    if dist.process_count() > 1 and cfg.out is None:
+    if dist.process_count() > 1 and plan.flags["out"] is None:
         raise ConfigError("--out is required under jax.distributed (every process must name the same directory)")
-    run_dir = prepare_run_dir(cfg, modify=False)
     watchdog.enter("the other processes (run directory)")
     dist.barrier("run directory checked")
     if dist.is_primary():
         created = not run_dir.exists()
-        prepare_run_dir(dataclasses.replace(cfg, out=run_dir))  # the name chosen above, once
-        if cfg.resume is None:
+        prepare_folders(plan)
+        if not plan.resume:
             stopper.on_startup_stop(_startup_cleanup(run_dir, created))
     dist.barrier("run directory ready")
 
-    spec = setup.loop_spec(cfg)
-    iters = spec.chunk_iterations
-    trainer = Trainer(env, algo, algo_config, spec)
+    iters = plan.loop.chunk_iterations
+    trainer = build.trainer(plan, envs)
+    algo = trainer.algo
+    lanes = plan.evaluation.lanes  # the evaluation episodes stepped inside the iterations
+    evaluator = None if lanes or not plan.evaluation.every else build.evaluator(plan, trainer)
 
-    keys, stacked = setup.init_inputs(members, hparams)
     t0 = time.time()
     from opac2_jax.training.sharding import init_state, make_mesh
 
-    mesh = make_mesh(cfg.devices, len(members))
+    mesh = make_mesh(plan.devices, len(members))
     watchdog.enter(f"the initial state (Trainer.init on {1 if mesh is None else mesh.size} device(s))")
+    keys, stacked = build.init_inputs([m.seed for m in members], build.member_hparams(algo, members))
     state = init_state(trainer, keys, stacked, mesh)
     jax.block_until_ready(state)
     owned = dist.owned_members(mesh, len(members))  # the members whose metrics this process writes
-    checkpointer = Checkpointer(run_dir, cfg.keep_checkpoints, cfg.buffer_checkpoint) if cfg.checkpoint_every else None
+    ckpt = plan.checkpoints
+    checkpointer = Checkpointer(run_dir, ckpt.keep, ckpt.buffers) if ckpt.every else None
     resumed_from = None
     meta: dict = {}
-    if cfg.resume is not None:
+    if plan.resume:
         watchdog.enter("restoring the checkpoint")
         try:
             state, meta = checkpointer.restore(state) if checkpointer else (None, None)
@@ -189,58 +164,70 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
         if not meta.get("buffers", True):
             print("[opac2-jax] warning: this checkpoint holds no replay buffers; the resumed run is not exact.",
                   file=sys.stderr)
-    elif not cfg.buffer_checkpoint:
+    elif not ckpt.buffers:
         print("[opac2-jax] warning: --no-buffer-checkpoint: a resume from these checkpoints will not be exact.",
               file=sys.stderr)
 
-    config_record = rundir.config_record(
-        config_to_json(dataclasses.replace(cfg, resume=None)), physics, algo_config, members,
-        devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
-        device=str(jax.devices()[0]), matmul_precision=jax.config.jax_default_matmul_precision)
+    records = _records(plan, devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
+                       device=str(jax.devices()[0]), precision=jax.config.jax_default_matmul_precision)
     primary = dist.is_primary()
     if resumed_from is None and primary:
-        rundir.write_config(run_dir, config_record)
+        if plan.packed:
+            rundir.write_program(run_dir, _program_record(plan))
+        for task, record in zip(plan.tasks, records):
+            rundir.write_config(task.run_dir, record)
     if primary:
-        print_config(config_record, run_dir)
+        for task, record in zip(plan.tasks, records):
+            print_config(record, task.run_dir)
 
-    writer = rundir.RunWriter(run_dir, owned, tensorboard=cfg.tensorboard, process=dist.process_index())
+    writer = rundir.ProgramWriter([(t.run_dir, [(m.index, m.local) for m in t.members]) for t in plan.tasks],
+                                  owned, tensorboard=plan.tensorboard, process=dist.process_index())
     if resumed_from is not None:
         try:
             writer.trim(resumed_from)
         except rundir.RunDirError as exc:
             raise ConfigError(f"--resume: {exc}")
 
-    window = iters * cfg.num_envs  # env steps per member between two records (--chunk-steps)
+    num_envs = plan.num_envs
+    window = plan.chunk_steps  # env steps per member between two records (--chunk-steps)
     step = int(state.step)
-    end_step = cfg.end_step  # --total-steps rounded up to whole iterations
+    end_step = plan.end_step  # --total-steps rounded up to whole iterations
+    every_eval = plan.evaluation.every
     if primary:
-        for note in cfg_lib.adjustments(cfg, step):
+        for note in (plan.notes if resumed_from is None else plan.notes_at(step)):
             print(f"[opac2-jax] {note}", flush=True)
-    next_eval = _next_multiple(step, cfg.eval_every)
-    will_eval = trainer.lanes is not None  # every run ends with an evaluation
-    programs = Programs(trainer.lanes, state, mesh) if will_eval else None
-    if resumed_from is not None and will_eval:
-        keep = trim_point(resumed_from, in_flight(state), not (meta or {}).get("eval_slots", True), cfg.eval_every)
-        for f in writer.eval:  # written again when they finish
-            f.trim(keep)
+    next_eval = _next_multiple(step, every_eval)
+    # Every run ends with an evaluation; a checkpoint may hold evaluations still in flight.
+    will_eval = bool(every_eval) and (step < end_step or (lanes and bool(in_flight(state))))
+    if resumed_from is not None and every_eval:
+        if lanes:  # the records of the evaluations in flight are written again when they finish
+            writer.trim_eval(trim_point(resumed_from, in_flight(state), not meta.get("eval_slots", True), every_eval))
+        elif resumed_from % every_eval:
+            writer.trim_eval(resumed_from - 1)  # the final evaluation of the stopped run, off the schedule of an uninterrupted one
 
     t_compile = time.time()
+    eval_keys_like = np.asarray(jax.random.split(jax.random.PRNGKey(0), len(members)))
+    programs = Programs(trainer.lanes, state, mesh) if will_eval and lanes else None
     watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
+    toy = all(t.env in TEST_ENVS for t in plan.tasks)
     if primary:
         print(f"[opac2-jax] compiling the chunk{' and the evaluation' if will_eval else ''}: this "
-              f"{'takes a few seconds' if cfg.env in cfg_lib.TEST_ENVS else _COMPILE_TIME}", flush=True)
-    chunk = compile_programs(trainer, programs, state, np.asarray(jax.random.split(jax.random.PRNGKey(0),
-                                                                                 len(members))), mesh)
+              f"{'takes a few seconds' if toy else _COMPILE_TIME}", flush=True)
+    chunk, evaluate = compile_programs(trainer, evaluator if not lanes else programs, state, eval_keys_like, mesh,
+                                       with_eval=will_eval)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
-          f"({iters} iterations × {cfg.num_envs} envs × {len(members)} members)", flush=True)
+          f"({iters} iterations × {num_envs} envs × {len(members)} members)", flush=True)
 
     stopper.training(checkpoints=checkpointer is not None, last_checkpoint=resumed_from,
                      resume_hint=f"resume with: python train.py --resume {run_dir}")
-    next_ckpt = _next_multiple(step, cfg.checkpoint_every)
+    next_ckpt = _next_multiple(step, ckpt.every)
     train_s = 0.0
-    progress = Progress(end_step, step, enabled=cfg.progress and primary, quiet=not primary)
-    evals = Evaluations(programs, cfg.seed, len(members), owned, writer, progress, t0) if will_eval else None
+    progress = Progress(end_step, step, enabled=plan.progress and primary, quiet=not primary)
+    evals: Evaluations | Rollouts | None = None
+    if will_eval:
+        shared = (plan.seed, len(members), owned, writer, progress, t0)
+        evals = Evaluations(programs, *shared) if lanes else Rollouts(evaluate, *shared)
     reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
     stop = False
     sizer = CallSizer(iters)
@@ -251,67 +238,76 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
             t, rows = time.time(), []
             while step < window_end:
                 # Each process times its own calls; the program is collective, so all run the same count.
-                count = dist.agreed_min(sizer.next((window_end - step) // cfg.num_envs))
+                count = dist.agreed_min(sizer.next((window_end - step) // num_envs))
                 tc = time.time()
                 state, per_iter = chunk(state, np.int32(count))
                 per_iter = dist.gather(per_iter)  # an all-gather between processes under jax.distributed
                 sizer.record(count, time.time() - tc)
                 watchdog.finish()
                 rows.append({k: v[:count] for k, v in per_iter.items()})
-                step += count * cfg.num_envs
+                step += count * num_envs
                 progress.advance(step)
                 if evals:  # those whose episodes ended in this call
                     state = evals.collect(state, step)
-            if cfg.eval_every and step >= next_eval:  # its episodes are played by the next iterations
-                state = evals.start(state, step)
-                next_eval = _next_multiple(step, cfg.eval_every)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # nan-means of metrics with no finite value
-                metrics = summarize({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}, xp=np)
+                window_rows = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
+                metrics = summarize(window_rows, xp=np)
             diverged, diverged_step = dist.gather((state.members.diverged, state.members.diverged_step))
             dt = time.time() - t
             train_s += dt
             metrics["perf/env_steps_per_s"] = np.full(len(members), sum(len(r["updates"]) for r in rows)
-                                                      * cfg.num_envs / dt)
+                                                      * num_envs / dt)
             metrics["perf/updates_per_s"] = metrics["updates"] / dt
             metrics["time"] = np.full(len(members), time.time() - t0)
             metrics["diverged"] = (diverged > 0).astype(float)
             writer.write("train", step, dist.rows(metrics, owned))
-            progress.update(step, metrics)
+            progress.update(step, metrics, episode_end_step(window_rows["episodes"], step, num_envs))
             stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
+            if evals and step >= next_eval:  # with lanes, its episodes are played by the next iterations
+                state = evals.start(state, step)
+                next_eval = _next_multiple(step, every_eval)
+            if evals and not lanes and step >= end_step and not stop:
+                state = evals.finish(state, step)
             newly = [k for k in np.flatnonzero(diverged > 0) if k not in reported]
             for k in newly:
                 reported.add(k)
                 if primary:
-                    print(f"[opac2-jax] member {k} ({members[k]['label']}) diverged near step "
+                    m = members[k]
+                    where = f"{m.task} " if plan.packed else ""
+                    print(f"[opac2-jax] member {k} ({where}{m.label}) diverged near step "
                           f"{int(diverged_step[k])}: {DIVERGENCE_REASONS[int(diverged[k])]}; "
                           "its last finite state is kept", file=sys.stderr, flush=True)
-            stop_diverged = bool(newly) and not cfg.drop_diverged
+            stop_diverged = bool(newly) and not plan.drop_diverged
             if checkpointer and (step >= next_ckpt or stop or step >= end_step or newly):
                 checkpointer.save(state, {"step": step})
                 stopper.checkpointed(step)
-                next_ckpt = _next_multiple(step, cfg.checkpoint_every)
+                next_ckpt = _next_multiple(step, ckpt.every)
             if stop_diverged:
                 raise FloatingPointError(
                     f"member(s) {newly} diverged; checkpoint written at step {step}. Rerun with "
                     f"--resume {run_dir} --drop-diverged to continue with the healthy members")
-        if evals and not stop:  # after the last checkpoint, which holds the evaluations in flight
+        if evals and lanes and not stop:  # after the last checkpoint, which holds the evaluations in flight
             state = evals.finish(state, step)
     finally:
         progress.close()
         writer.close()
-        rundir.write_timing(run_dir, {
-            "compile_s": compile_s, "train_s": train_s, "eval_s": evals.drain_s if evals else 0.0,
-            "eval_drain_steps": evals.drain_steps if evals else 0, "steps": step,
-            "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
-            "device": str(jax.devices()[0]),
-        }, process=dist.process_index())
+        timing = {"compile_s": compile_s, "train_s": train_s, "eval_s": evals.seconds if evals else 0.0,
+                  "eval_mode": plan.evaluation.mode,
+                  "eval_drain_steps": evals.drain_steps if isinstance(evals, Evaluations) else 0, "steps": step,
+                  "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
+                  "device": str(jax.devices()[0]), "members": len(members)}  # of the whole program
+        for folder in [t.run_dir for t in plan.tasks] + ([run_dir] if plan.packed else []):
+            rundir.write_timing(folder, timing, process=dist.process_index())
         if checkpointer:
             checkpointer.close()
     if primary and stop:
         print(f"[opac2-jax] stopped at step {step}. Resume with: python train.py --resume {run_dir}", flush=True)
     elif primary:
-        print_summary(members, evals.final if evals else None, run_dir, compile_s, train_s, step)
+        for task in plan.tasks:
+            final_eval = evals.final if evals else None
+            rows_ = None if final_eval is None else [final_eval[m.index] for m in task.members]
+            print_summary([m.record() for m in task.members], rows_, task.run_dir, compile_s, train_s, step)
     return run_dir
 
 
@@ -341,25 +337,30 @@ def _next_multiple(step: int, every: int) -> int:
     return (step // every + 1) * every if every else math.inf
 
 
-def compile_programs(trainer: Any, programs: Any, state: Any, eval_keys: np.ndarray | None, mesh: Any):
+def compile_programs(trainer: Any, evaluation: Any, state: Any, eval_keys: np.ndarray, mesh: Any, with_eval: bool):
     """Compile the training chunk and the evaluation programs side by side, before the first chunk runs.
 
     XLA compiles outside the GIL, so threads overlap the compiles (on the GPU runs of
-    results/README.md an evaluation program alone took over a minute to compile). They are traced
-    and lowered first, one after the other: tracing holds the GIL anyway, and traces interleaved
-    by threads lower to programs that differ from run to run in how shared sub-functions are laid
-    out, so the compilation cache would miss them. Returns the chunk; `programs` (None when
-    evaluation is off) gets its compiled start, collect and drain."""
+    results/README.md the evaluation alone took over a minute to compile, inside the first eval).
+    They are traced and lowered first, one after the other: tracing holds the GIL anyway, and
+    traces interleaved by threads lower to programs that differ from run to run in how shared
+    sub-functions are laid out, so the compilation cache would miss them.
+    `evaluation` is an `Evaluator`/`PackedEvaluator` or the lanes' `eval_lanes.Programs`, which
+    get their compiled start, collect and drain. Returns (chunk, evaluate); evaluate is the
+    compiled evaluator (None for lanes, or when evaluation is off)."""
     from concurrent.futures import ThreadPoolExecutor
 
+    from opac2_jax.training.eval_lanes import Programs
     from opac2_jax.training.sharding import iterations_program
 
     lowered = {"chunk": iterations_program(trainer, state, mesh).lower(state, np.int32(0))}
-    if programs is not None:
-        lowered.update(programs.lowered(state, eval_keys))
+    if with_eval and isinstance(evaluation, Programs):
+        lowered.update(evaluation.lowered(state, eval_keys))
+    elif with_eval:
+        lowered["evaluate"] = evaluation.evaluate.lower(state.members.train, state.members.val_buffer, eval_keys)
     with ThreadPoolExecutor(max_workers=len(lowered)) as pool:
-        compiled = {name: pool.submit(program.compile) for name, program in lowered.items()}
-        compiled = {name: future.result() for name, future in compiled.items()}
-    if programs is not None:
-        programs.use(compiled)
-    return compiled["chunk"]
+        futures = {name: pool.submit(program.compile) for name, program in lowered.items()}
+        compiled = {name: future.result() for name, future in futures.items()}
+    if with_eval and isinstance(evaluation, Programs):
+        evaluation.use(compiled)
+    return compiled["chunk"], compiled.get("evaluate")

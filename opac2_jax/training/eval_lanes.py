@@ -30,6 +30,7 @@ from flax import struct
 
 from envs_mjx.env import Env, State
 from opac2_jax.algos import Algorithm
+from opac2_jax.networks import pad_observations
 from opac2_jax.training.evaluation import (deterministic_lanes, episode_metrics, episode_start, lane_actions,
                                            lane_record, validation_td)
 
@@ -86,8 +87,9 @@ class Lanes:
     programs the host calls between iterations (start, collect, drain)."""
 
     def __init__(self, env: Env, algo: Algorithm, slots: int, episodes: int, q_error_horizon: int,
-                 batch_size: int):
+                 batch_size: int, obs_width: int | None = None):
         self.env = env
+        self.obs_width = env.observation_size if obs_width is None else obs_width  # the networks' input width
         self.algo = algo
         self.slots = slots
         self.episodes = episodes
@@ -103,7 +105,7 @@ class Lanes:
         fresh = jax.vmap(self.env.reset)(jax.random.split(jax.random.PRNGKey(0), s * m))
         env = jax.tree.map(lambda x: x.reshape((s, m) + x.shape[1:]), fresh)
         no_action = jnp.zeros((m, self.env.action_size), jnp.float32)
-        heads = jax.eval_shape(self.algo.q_estimate, train, fresh.obs[:m], no_action)
+        heads = jax.eval_shape(self.algo.q_estimate, train, pad_observations(fresh.obs[:m], self.obs_width), no_action)
         zeros = lambda: jnp.zeros((s, length, m), jnp.float32)  # noqa: E731
         record = {k: zeros() for k in ("incentive", "cost", "goals", "alive", "terminated")}
         record["q"] = {k: zeros() for k in heads}
@@ -126,7 +128,7 @@ class Lanes:
         t = jnp.clip(clock.count, 0, self.length - 1)
 
         def slot(train, obs, keys, t):
-            return lane_actions(self.algo, train, obs, keys[t], det)
+            return lane_actions(self.algo, train, obs, keys[t], det, self.obs_width)
 
         return jax.vmap(lambda sl: jax.vmap(slot)(sl.train, sl.env.obs, sl.step_keys, t))(slots)
 
@@ -202,11 +204,62 @@ class Lanes:
         return jax.lax.fori_loop(0, steps, body, (slots, clock))
 
 
+class BlockLanes:
+    """The lanes of every task block of a program (one for a single task): each block's slots step
+    in that block's env call; the slots of a packed program are a tuple, one `Slots` per block
+    (their env states differ in shape), and share one `Clock`."""
+
+    def __init__(self, blocks: list[Lanes], member_slices: tuple[tuple[int, int], ...]):
+        self.blocks = tuple(blocks)
+        self.member_slices = member_slices
+        self.packed = len(blocks) > 1
+        self.length = max(b.length for b in blocks)
+        if any(b.length != self.length for b in blocks):
+            raise ValueError("evaluation lanes need the packed tasks to share the episode length")
+
+    def _parts(self, tree: Any) -> list[Any]:
+        return [jax.tree.map(lambda x, s=s, e=e: x[s:e], tree) for s, e in self.member_slices]
+
+    def _slots(self, evals: Any) -> tuple[Slots, ...]:
+        return tuple(evals) if self.packed else (evals,)
+
+    def _pack(self, slots: list[Slots]) -> Any:
+        return tuple(slots) if self.packed else slots[0]
+
+    def init(self, train: Any, val_buffer: Any) -> Any:
+        """Idle slots for the members ([members, ...] train states and validation buffers)."""
+        return self._pack([jax.vmap(lanes.init_member)(t, v) for lanes, t, v
+                           in zip(self.blocks, self._parts(train), self._parts(val_buffer))])
+
+    def init_clock(self) -> Clock:
+        return self.blocks[0].init_clock()
+
+    def advance(self, clock: Clock) -> Clock:
+        return self.blocks[0].advance(clock)
+
+    def start(self, evals: Any, clock: Clock, train: Any, val_buffer: Any, keys: jax.Array, label: jax.Array,
+              slot: jax.Array) -> tuple[Any, Clock]:
+        """`Lanes.start` of every block on its members."""
+        out = [lanes.start(sl, clock, t, v, k, label, slot) for lanes, sl, t, v, k in zip(
+            self.blocks, self._slots(evals), self._parts(train), self._parts(val_buffer), self._parts(keys))]
+        return self._pack([o[0] for o in out]), out[0][1]
+
+    def collect(self, evals: Any, clock: Clock) -> tuple[Clock, jax.Array, dict]:
+        """`Lanes.collect` of every block, the metrics in member order."""
+        out = [lanes.collect(sl, clock) for lanes, sl in zip(self.blocks, self._slots(evals))]
+        return out[0][0], out[0][1], {k: jnp.concatenate([o[2][k] for o in out]) for k in out[0][2]}
+
+    def drain(self, evals: Any, clock: Clock, steps: jax.Array) -> tuple[Any, Clock]:
+        """`Lanes.drain` of every block (each block's lanes in their own env calls)."""
+        out = [lanes.drain(sl, clock, steps) for lanes, sl in zip(self.blocks, self._slots(evals))]
+        return self._pack([o[0] for o in out]), out[0][1]
+
+
 class Programs:
-    """`Lanes.start`, `collect` and `drain` jitted for a run's state, each returning the slots and
+    """`BlockLanes.start`, `collect` and `drain` jitted for a run's state, each returning the slots and
     clock placed as the state holds them (on a mesh: members split, the clock replicated)."""
 
-    def __init__(self, lanes: Lanes, state: Any, mesh: Any):
+    def __init__(self, lanes: BlockLanes, state: Any, mesh: Any):
         self.lanes = lanes
         if mesh is None:
             slots_out = clock_out = None
