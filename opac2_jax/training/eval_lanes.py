@@ -218,6 +218,8 @@ class BlockLanes:
             raise ValueError("evaluation lanes need the packed tasks to share the episode length")
 
     def _parts(self, tree: Any) -> list[Any]:
+        if not self.packed:  # a single task's block is every member
+            return [tree]
         return [jax.tree.map(lambda x, s=s, e=e: x[s:e], tree) for s, e in self.member_slices]
 
     def _slots(self, evals: Any) -> tuple[Slots, ...]:
