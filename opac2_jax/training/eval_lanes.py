@@ -17,6 +17,10 @@ one free; the host (`opac2_jax.run.evaluations`) drains the oldest slot when non
 evaluation of a run whose end falls right after a periodic one, or a resume with another
 --total-steps), so no evaluation is ever refused or delayed. The slots are part of the loop
 state: a checkpoint holds them and a resume continues them where they were.
+
+In a packed program (several `loop.TaskBlock`s) each block has its own `Lanes`, whose slots step in
+that block's env call (`BlockLanes`); the blocks share one `Clock`. train.py uses the lanes with
+--eval-mode lanes (the default on a GPU); with separate, `evaluation.Evaluator` plays the episodes.
 """
 
 from __future__ import annotations

@@ -14,6 +14,8 @@
 
 The members of a packed program (several tasks, `loop.TaskBlock`) are evaluated each on its own
 task by `PackedEvaluator`: one `Evaluator` per task, observations zero-padded to the program's width.
+`opac2_jax.training.eval_lanes` plays the same episodes inside the training iterations
+(--eval-mode lanes) with the step and metric functions below, so both give the same records.
 """
 
 from __future__ import annotations
