@@ -21,6 +21,7 @@ import statistics
 from typing import Any, Iterable, Mapping, Sequence
 
 from opac2_jax.run.flags import TrainConfig
+from opac2_jax.training.precision import PRECISIONS
 
 ENGINES = ("warp", "jax")
 EPISODE_STEPS = 1000  # a Safety Gym episode; the evaluator steps whole episodes
@@ -127,11 +128,18 @@ def run_engine(config: Mapping[str, Any], device: str | None) -> str:
 
     The Warp engine arrived with mujoco-mjx 4.2, so an older run (and any CPU run) used the JAX engine;
     a newer GPU run under 'auto' is taken to have had warp-lang, as the README's install gives."""
+    if config.get("engine"):  # recorded by the run itself
+        return config["engine"]
     impl, _ = physics_parts(config.get("physics", {}).items())
     if impl:
         return impl
     mjx = [int(x) for x in re.findall(r"\d+", config.get("versions", {}).get("mujoco-mjx", "0"))[:2]]
     return "warp" if device not in (None, "CPU") and mjx >= [4, 2] else "jax"
+
+
+def jax_precision(name: str | None) -> str | None:
+    """One key per precision whether a file names it as the flag does (tf32) or as JAX (TF32_TF32_F32)."""
+    return PRECISIONS.get(name, name) if name is not None else None
 
 
 def variant_of(variant: str, entropy: str, num_q: int | None) -> str:
@@ -159,7 +167,7 @@ def read_training_run(run_dir: pathlib.Path) -> TrainingRun | None:
     members = len(config.get("members", [])) or tc.get("num_seeds", 1)
     shape = Shape(algo=config["algo"], env=config["env"], engine=run_engine(config, device), device=device,
                   num_envs=tc["num_envs"], members=members, utd=tc.get("utd", 1),
-                  precision=config.get("matmul_precision", tc.get("matmul_precision")),
+                  precision=jax_precision(config.get("matmul_precision", tc.get("matmul_precision"))),
                   variant=variant_of(tc.get("variant", "default"), tc.get("entropy", "bonus"), tc.get("num_q")),
                   physics=physics)
     evals = _count_lines(run_dir / "members" / "0" / "eval.jsonl")
@@ -200,7 +208,7 @@ def read_updates(files: Iterable[pathlib.Path]) -> dict[tuple[str, str, str], li
         rows = [r for cfg in doc.get("configs", []) if not cfg.get("xla_flags") for r in cfg["rows"]]
         for r in rows:
             if r.get("label", "").startswith("main"):
-                _add(table, (r["algo"], device, r["precision"]), r["members"], r["us_per_update"])
+                _add(table, (r["algo"], device, jax_precision(r["precision"])), r["members"], r["us_per_update"])
         for r in doc.get("updates", []):
             _add(table, (r["algo"], device, "highest"), r["members"], r["us_per_update"])
     return {k: sorted((m, statistics.median(v)) for m, v in sizes.items()) for k, sizes in table.items()}
@@ -330,7 +338,7 @@ def plan(settings: Mapping[str, Any], device: str, engine: str) -> Plan:
     impl, physics = physics_parts(_settings_physics(cfg.physics))
     members = len(cfg.members_per_seed()) * cfg.num_seeds
     shape = Shape(algo=cfg.algo, env=cfg.env, engine=impl or engine, device=device, num_envs=cfg.num_envs,
-                  members=members, utd=cfg.utd, precision=cfg.matmul_precision,
+                  members=members, utd=cfg.utd, precision=jax_precision(cfg.matmul_precision),
                   variant=variant_of(cfg.variant, cfg.entropy, cfg.num_q), physics=physics)
     end_step = cfg.end_step  # as the runner rounds it
     evaluations = math.ceil(end_step / cfg.eval_every) if cfg.eval_every else 0

@@ -11,6 +11,7 @@ _CACHE.mkdir(parents=True, exist_ok=True)
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+os.environ.pop("OPAC2_JAX_CACHE_DIR", None)  # train.py's own cache setting, ahead of the one below
 # Read by jax here and in every child process (train.py runs, sweeps, the renderer): a program one
 # process compiled is loaded by the next instead of compiled again.
 os.environ["JAX_COMPILATION_CACHE_DIR"] = str(_CACHE)

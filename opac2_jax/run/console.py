@@ -36,6 +36,8 @@ def config_rows(record: dict[str, Any], run_dir: pathlib.Path) -> list[tuple[str
         values = sorted({m["hparams"][k] for m in record["members"]}, key=lambda x: (x is None, x or 0.0))
         rows.append((f"hparam.{k}", ", ".join(_hparam_text(x) for x in values)))
     rows.append(("device", record["device"]))
+    if record.get("engine"):
+        rows.append(("engine", record["engine"]))
     return rows
 
 

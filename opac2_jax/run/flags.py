@@ -13,6 +13,7 @@ from typing import Annotated, Any, Optional
 
 from opac2_jax import allowed_values as domains
 from opac2_jax.allowed_values import within
+from opac2_jax.training.precision import PRECISIONS
 
 # A 1-D task (opac2_jax/testing/toy_env.py) for tests and debugging: learns in seconds on a CPU.
 TEST_ENVS = ("ToyPointGoal",)
@@ -150,7 +151,15 @@ class TrainConfig:
     """Multi-host: 'auto' joins jax.distributed when JAX_COORDINATOR_ADDRESS/JAX_NUM_PROCESSES/JAX_PROCESS_ID
     are set or under a multi-task SLURM job; 'on' always (cluster auto-detection); 'off' never."""
     matmul_precision: str = "highest"
-    """XLA matmul precision: highest (default, reproducible fp32), high or default (TF32 on Ampere+ GPUs)."""
+    """Matmul precision of the networks (the physics stays fp32): highest (default, reproducible fp32),
+    tf32 (TF32 inputs, fp32 accumulation; NVIDIA GPUs from Ampere on), bf16 (bf16 inputs, fp32
+    accumulation, fp32 parameters and optimizer state), or XLA's hints high and default (TF32 on
+    Ampere+ GPUs, fp32 on the CPU). tf32 and bf16 are refused where the backend would not run them as
+    named: the CPU cannot run TF32 and computes bf16 matmuls in fp32."""
+    compile_cache: str = "auto"
+    """Folder of compiled programs kept between runs, or off. auto: $OPAC2_JAX_CACHE_DIR if set (empty
+    or off: none), else JAX's JAX_COMPILATION_CACHE_DIR, else $XDG_CACHE_HOME/opac2-jax/xla
+    (~/.cache/opac2-jax/xla)."""
     physics: Annotated[str, within(physics_domains_text, "(default: none; keys and their values: {domain})")] = ""
     """Env physics overrides, 'key=value,key=value' (see envs_mjx.make)."""
 
@@ -223,8 +232,8 @@ def validate(cfg: TrainConfig) -> None:
             raise ConfigError(f"--{name.replace('_', '-')}: {cfg.algo} has no such hyperparameter")
     if cfg.distributed not in ("auto", "on", "off"):
         raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
-    if cfg.matmul_precision not in ("highest", "high", "default"):
-        raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
+    if cfg.matmul_precision not in PRECISIONS:
+        raise ConfigError(f"--matmul-precision must be one of {', '.join(PRECISIONS)}, got {cfg.matmul_precision!r}")
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     if cfg.physics and cfg.env in TEST_ENVS:

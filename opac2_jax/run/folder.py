@@ -76,7 +76,7 @@ def package_versions() -> dict[str, str]:
     import importlib.metadata as md
 
     out = {}
-    for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "orbax-checkpoint"):
+    for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang", "flax", "optax", "orbax-checkpoint"):
         try:
             out[p] = md.version(p)
         except md.PackageNotFoundError:
@@ -92,12 +92,13 @@ def _resolved_fields(config: Any) -> dict[str, Any]:
 
 def config_record(train_config: Mapping[str, Any], physics: Mapping[str, Any], algo_config: Any,
                   members: Iterable[Mapping[str, Any]], devices: int, processes: int, device: str,
-                  matmul_precision: str) -> dict[str, Any]:
+                  matmul_precision: str, engine: str | None = None) -> dict[str, Any]:
     """The content of config.json: the run's settings as resolved, one entry per member.
 
     `train_config` is the TrainConfig as JSON (`config.config_to_json`), `algo_config` the
     algorithm's static Config (recorded with its resolved values), `members` the member dicts of
-    `setup.build_algorithm`."""
+    `setup.build_algorithm`; `engine` the physics engine that steps the env (jax or warp; None for
+    an env without one)."""
     tc = dict(train_config)
     return {
         "algo": tc["algo"], "env": tc["env"], "total_steps": tc["total_steps"], "num_envs": tc["num_envs"],
@@ -109,6 +110,7 @@ def config_record(train_config: Mapping[str, Any], physics: Mapping[str, Any], a
         "train_config": tc,
         "devices": devices, "processes": processes,
         "versions": package_versions(), "device": device, "matmul_precision": matmul_precision,
+        "engine": engine,
     }
 
 

@@ -26,7 +26,7 @@ _COMPILE_TIME = ("usually takes 1-5 minutes on a CPU, about a minute on a GPU (X
 
 # Settings that may differ between a run and its resume.
 RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
-             "distributed", "first_chunk_timeout"}
+             "distributed", "first_chunk_timeout", "compile_cache"}
 
 
 # ---------------------------------------------------------------------------------- config & run directory
@@ -46,7 +46,7 @@ def resolve_resume(cli: TrainConfig) -> TrainConfig:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
                                tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
-                               first_chunk_timeout=cli.first_chunk_timeout,
+                               first_chunk_timeout=cli.first_chunk_timeout, compile_cache=cli.compile_cache,
                                # the saved topology unless the command line names another
                                devices=cli.devices if cli.devices != default.devices else saved.devices,
                                distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
@@ -121,20 +121,30 @@ def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
 
 def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper: StopSignals) -> pathlib.Path:
     """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
-    from opac2_jax.training import cpu_pool
+    from opac2_jax.training import compile_cache, cpu_pool, precision
 
     watchdog.enter("importing JAX and joining the devices")
     cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
     import jax
+
+    try:
+        cache = compile_cache.enable(cfg.compile_cache)  # before the first compile, which fixes JAX's cache
+    except compile_cache.CacheDirError as exc:
+        raise ConfigError(str(exc))
 
     from opac2_jax.training import distributed as dist
     from opac2_jax.run import build as setup
 
     dist.initialize(cfg.distributed)  # before anything touches a device
 
-    # TF32 matmuls (XLA's "default" on Ampere and newer GPUs) change results run to run in the last
-    # bits and compound over millions of updates; the default here is full fp32.
-    jax.config.update("jax_default_matmul_precision", cfg.matmul_precision)
+    # Full fp32 outside the networks (the physics above all); the networks at --matmul-precision, which
+    # the backend must honour. TF32 changes results run to run in the last bits and compounds over
+    # millions of updates, so fp32 is the default.
+    jax.config.update("jax_default_matmul_precision", "highest")
+    try:
+        precision.check(cfg.matmul_precision)
+    except precision.PrecisionError as exc:
+        raise ConfigError(str(exc))
     from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.run.console import Progress, print_config, print_summary
     from opac2_jax.training.evaluation import Evaluator
@@ -142,6 +152,7 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
 
     watchdog.enter("building the env")
     algo, algo_config, members, hparams = setup.build_algorithm(cfg)
+    algo = precision.learner_at(algo, cfg.matmul_precision)
     env = setup.make_env(cfg.env, physics, setup.worlds_per_call(cfg, len(members)))
     if cfg.resume is not None:
         run_dir = cfg.resume
@@ -195,7 +206,8 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     config_record = rundir.config_record(
         config_to_json(dataclasses.replace(cfg, resume=None)), physics, algo_config, members,
         devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
-        device=str(jax.devices()[0]), matmul_precision=jax.config.jax_default_matmul_precision)
+        device=str(jax.devices()[0]), matmul_precision=precision.resolve(cfg.matmul_precision),
+        engine=getattr(getattr(env, "engine", None), "name", None))
     primary = dist.is_primary()
     if resumed_from is None and primary:
         rundir.write_config(run_dir, config_record)
@@ -227,7 +239,8 @@ def _run(cfg: TrainConfig, physics: dict[str, Any], watchdog: Watchdog, stopper:
     watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
     if primary:
         print(f"[opac2-jax] compiling the chunk{' and the evaluation' if will_eval else ''}: this "
-              f"{'takes a few seconds' if cfg.env in cfg_lib.TEST_ENVS else _COMPILE_TIME}", flush=True)
+              f"{'takes a few seconds' if cfg.env in cfg_lib.TEST_ENVS else _COMPILE_TIME}; compilation cache: "
+              f"{cache}", flush=True)
     chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, mesh, with_eval=will_eval)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "

@@ -30,6 +30,10 @@ CASES = {
     "resume_and_overwrite": ["--resume", "somewhere", "--overwrite"],
     "bad_physics": ["--physics", "timestep"],
     "negative_timeout": ["--first-chunk-timeout", "-1"],
+    "unknown_precision": ["--matmul-precision", "fp16"],
+    # the CPU backend has no TF32 matmul and computes bf16 ones in fp32 (tests/train/test_precision.py)
+    "tf32_on_cpu": ["--matmul-precision", "tf32"],
+    "bf16_on_cpu": ["--matmul-precision", "bf16"],
 }
 
 
