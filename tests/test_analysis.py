@@ -263,6 +263,15 @@ def test_runs_with_resets_are_their_own_group(tmp_path: Path) -> None:
     assert groups == {"sac", "sac reset_every=200000"}
 
 
+def test_runs_at_another_matmul_precision_are_their_own_group(tmp_path: Path) -> None:
+    runs = [make_run(tmp_path / name, "opac2", "PointGoal2", seeds=(0, 1)) for name in ("fp32", "tf32", "named")]
+    for run, precision in zip(runs, ("highest", "tf32", None)):
+        config = json.loads((run / "config.json").read_text())
+        config["train_config"] = {"matmul_precision": precision} if precision else {}
+        (run / "config.json").write_text(json.dumps(config))
+    assert {m.group for m in analysis.load_runs(runs)} == {"opac2", "opac2 matmul_precision=tf32"}
+
+
 # ------------------------------------------------------------------------------------------- CLI
 
 

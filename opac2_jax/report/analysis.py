@@ -27,7 +27,8 @@ members fall back to the PPO table, and the output says so.
 
 Groups. Members are grouped by algorithm label and env. The label is ``config["algo"]``, plus
 ``:<variant>`` where ``config["variant"]`` is not ``default``, plus non-default static switches
-(``entropy`` other than ``bonus``, ``num_q`` other than 2, ``reset_every`` above 0), plus every hparam that differs between
+(``entropy`` other than ``bonus``, ``num_q`` other than 2, ``reset_every`` above 0, ``matmul_precision`` other
+than ``highest``), plus every hparam that differs between
 the members of one run (other than the seed), plus ``beta=0`` for cost-free members. Runs of one
 algorithm whose hparams differ only between runs (e.g. a per-env beta) therefore pool into one group.
 """
@@ -116,16 +117,20 @@ _STATIC_DEFAULTS = {"entropy": "bonus", "num_q": 2}
 
 
 def _static_parts(config: dict) -> list[str]:
-    """Label parts for non-default static switches (``num_q=1``, ``entropy=none``) and periodic resets
-    (``reset_every=200000``), as train.py records them: a run with resets is never pooled with one without."""
+    """Label parts for non-default static switches (``num_q=1``, ``entropy=none``), periodic resets
+    (``reset_every=200000``) and matmul precision (``matmul_precision=tf32``), as train.py records them: a
+    run with resets is never pooled with one without, nor a TF32 run with an fp32 one."""
     parts = []
     for key, default in _STATIC_DEFAULTS.items():
         value = config.get(key)
         if value not in (None, "", default):
             parts.append(f"{key}={value}")
-    reset_every = int((config.get("train_config") or {}).get("reset_every") or 0)
+    train_config = config.get("train_config") or {}
+    reset_every = int(train_config.get("reset_every") or 0)
     if reset_every > 0:
         parts.append(f"reset_every={reset_every}")
+    if train_config.get("matmul_precision") not in (None, "highest"):  # TF32 or bf16 learners, apart from fp32
+        parts.append(f"matmul_precision={train_config['matmul_precision']}")
     return parts
 
 

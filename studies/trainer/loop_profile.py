@@ -33,8 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from studies.trainer.benchmark import update_program
-from studies.trainer.update_profile import (_trace_events, add_common_args, device_kernels, launch_lines,
-                                            write_rows)
+from studies.trainer.update_profile import (_trace_events, add_common_args, device_kernels, jax_precision,
+                                            launch_lines, write_rows)
 
 # The loop's named scopes, innermost first: a kernel goes to the first one its op_name contains.
 SCOPES = ("updates/sample", "updates/gather", "updates/update", "updates/metrics", "updates/guard", "act",
@@ -196,7 +196,7 @@ def main() -> None:
     p.add_argument("--update-after", type=int, default=None, help="train.py's")
     add_common_args(p)
     a = p.parse_args()
-    jax.config.update("jax_default_matmul_precision", a.precision)
+    jax.config.update("jax_default_matmul_precision", jax_precision(a.precision))
     settings = {k: getattr(a, k) for k in ("initial_steps", "update_after") if getattr(a, k) is not None}
     rows = []
     for name in a.algos.split(","):

@@ -117,12 +117,34 @@ def summarise_trace(events: list[dict], n_updates: int) -> dict:
             "top_kernels_us_per_update": {k: v / n_updates for k, v in top}}
 
 
-def profile(algo_name: str, members: int, n_updates: int, trace_dir: pathlib.Path | None) -> dict:
-    """One row: µs per update (best of 3), compile seconds, launch counts, and the trace summary."""
+def jax_precision(name: str) -> str:
+    """The jax_default_matmul_precision value of a --precision name (train.py's --matmul-precision names).
+    XLA's own names need nothing of opac2_jax, so a run against an older version (BASE) takes them."""
+    if name in ("highest", "high", "default"):
+        return name
+    from opac2_jax.training.precision import resolve
+    return resolve(name)
+
+
+def lowered_update(algo_name: str, members: int, n_updates: int, precision: str = "highest"):
+    """(lowered program, its arguments): `update_program` with its matmuls at `precision`."""
     run, args = update_program(algo_name, members, n_updates)
+    with jax.default_matmul_precision(jax_precision(precision)):
+        return jax.jit(run).lower(*args), args
+
+
+def profile(algo_name: str, members: int, n_updates: int, trace_dir: pathlib.Path | None,
+            precision: str = "highest") -> dict:
+    """One row: µs per update (best of 3), compile seconds, launch counts, and the trace summary."""
+    lowered, args = lowered_update(algo_name, members, n_updates, precision)
     t = time.perf_counter()
-    compiled = jax.jit(run).lower(*args).compile()
-    compile_s = time.perf_counter() - t
+    compiled = lowered.compile()
+    return measure(algo_name, members, n_updates, compiled, args, time.perf_counter() - t, trace_dir, precision)
+
+
+def measure(algo_name: str, members: int, n_updates: int, compiled, args, compile_s: float,
+            trace_dir: pathlib.Path | None, precision: str = "highest") -> dict:
+    """The row of a compiled update program (`profile`), timed here."""
     jax.block_until_ready(compiled(*args))
     best = np.inf
     for _ in range(3):
@@ -133,7 +155,7 @@ def profile(algo_name: str, members: int, n_updates: int, trace_dir: pathlib.Pat
     row = {"algo": algo_name, "members": members, "us_per_update": best / n_updates * 1e6, "compile_s": compile_s,
            "launches_per_update": sum(counts.values()), "launches_by_op": counts}
     if trace_dir is not None:
-        logdir = trace_dir / f"{algo_name}_{members}"
+        logdir = trace_dir / f"{algo_name}_{members}_{precision}"
         with jax.profiler.trace(str(logdir), create_perfetto_trace=True):
             jax.block_until_ready(compiled(*args))
         try:
@@ -143,23 +165,60 @@ def profile(algo_name: str, members: int, n_updates: int, trace_dir: pathlib.Pat
     return row
 
 
-def add_common_args(p: argparse.ArgumentParser) -> None:
+PRECISION_NAMES = ("highest", "high", "default", "tf32", "bf16")  # train.py's --matmul-precision
+
+
+def add_common_args(p: argparse.ArgumentParser, several_precisions: bool = False) -> None:
     """The options every profile study shares: precision, trace folder, label and output file."""
-    p.add_argument("--precision", default="highest", choices=("highest", "high", "default"),
-                   help="jax_default_matmul_precision ('default' is TF32 on recent NVIDIA cards)")
+    if several_precisions:
+        p.add_argument("--precision", default="highest",
+                       help=f"comma list of {', '.join(PRECISION_NAMES)} (train.py's --matmul-precision names)")
+    else:
+        p.add_argument("--precision", default="highest", choices=PRECISION_NAMES,
+                       help="matmul precision of the whole program, train.py's names ('default' is TF32 on "
+                            "recent NVIDIA cards)")
     p.add_argument("--trace", type=pathlib.Path, default=None, help="also trace one timed call into this folder")
     p.add_argument("--label", default="", help="a name for this code or configuration, stored in each row")
     p.add_argument("--out", required=True)
 
 
-def write_rows(module: str, a: argparse.Namespace, rows: list[dict]) -> None:
-    """The rows with the command, XLA flags, card and jax version, as `a.out`'s JSON."""
+def write_rows(module: str, a: argparse.Namespace, rows: list[dict], skipped: list[dict] | None = None) -> None:
+    """The rows with the command, XLA flags, card and jax version, as `a.out`'s JSON; `skipped`: the
+    rows a time budget left out."""
     out = {"command": f"python -m {module} " + " ".join(
                f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if v not in (None, "")),
            "xla_flags": os.environ.get("XLA_FLAGS", ""), "device_kind": jax.devices()[0].device_kind,
            "jax": jax.__version__, "rows": rows}
+    if skipped:
+        out["skipped"] = skipped
     with open(a.out, "w") as f:
         json.dump(out, f, indent=2)
+
+
+def dot_errors(precisions: list[str]) -> dict[str, float | None]:
+    """Each precision's fingerprint on this card (`opac2_jax.training.precision.dot_error`: ~2e-7 fp32,
+    ~3e-4 TF32, ~2e-3 bf16), so a row shows the precision that really ran; None where it cannot run."""
+    out: dict[str, float | None] = {}
+    for name in precisions:
+        try:
+            from opac2_jax.training.precision import dot_error
+            out[name] = dot_error(name)
+        except (ImportError, ValueError, RuntimeError):
+            out[name] = None
+    return out
+
+
+def compiled_side_by_side(programs: list) -> list[tuple[object, float]]:
+    """(executable, seconds) of each lowered program, compiled in threads at once (XLA compiles outside
+    the GIL), so that a sweep of shapes and precisions spends the compile time of about one."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def timed(lowered):
+        t = time.perf_counter()
+        return lowered.compile(), time.perf_counter() - t
+
+    with ThreadPoolExecutor(max_workers=max(1, len(programs))) as pool:
+        return list(pool.map(timed, programs))
 
 
 def main() -> None:
@@ -167,15 +226,41 @@ def main() -> None:
     p.add_argument("--algos", default="opac2")
     p.add_argument("--members", default="5")
     p.add_argument("--updates", type=int, default=1000, help="updates per timed scan")
-    add_common_args(p)
+    p.add_argument("--budget-s", type=float, default=0.0,
+                   help="start no member count past this many seconds (0: no limit); the rows left out are listed")
+    add_common_args(p, several_precisions=True)
     a = p.parse_args()
-    jax.config.update("jax_default_matmul_precision", a.precision)
-    rows = []
+    precisions = a.precision.split(",")
+    for name in precisions:
+        if name not in PRECISION_NAMES:
+            p.error(f"--precision {name!r}: choose from {', '.join(PRECISION_NAMES)}")
+    errors = dot_errors(precisions)
+    rows, skipped, t0 = [], [], time.perf_counter()
     for name in a.algos.split(","):
         for m in (int(x) for x in a.members.split(",")):
-            rows.append({"label": a.label, "precision": a.precision, **profile(name, m, a.updates, a.trace)})
-            print(json.dumps({k: v for k, v in rows[-1].items() if k != "launches_by_op"}), flush=True)
-    write_rows("studies.trainer.update_profile", a, rows)
+            if a.budget_s and time.perf_counter() - t0 > a.budget_s:
+                skipped += [{"algo": name, "members": m, "precision": prec} for prec in precisions]
+                continue
+            # Every precision of one shape compiled at once, then timed one after the other.
+            programs, runnable = [], []
+            for prec in precisions:
+                try:
+                    programs.append(lowered_update(name, m, a.updates, prec))
+                    runnable.append(prec)
+                except (ValueError, RuntimeError) as err:  # a precision this backend has no matmul for
+                    rows.append({"label": a.label, "precision": prec, "algo": name, "members": m,
+                                 "error": f"{type(err).__name__}: {str(err).splitlines()[0]}"})
+            compiled = compiled_side_by_side([lowered for lowered, _ in programs])
+            for prec, (_, args), (executable, compile_s) in zip(runnable, programs, compiled):
+                row = measure(name, m, a.updates, executable, args, compile_s, a.trace, prec)
+                rows.append({"label": a.label, "precision": prec, "dot_rel_err": errors[prec],
+                             "compiled_with": len(runnable), **row})
+                print(json.dumps({k: v for k, v in rows[-1].items() if k != "launches_by_op"}), flush=True)
+            write_rows("studies.trainer.update_profile", a, rows, skipped)  # a cut-short run keeps its rows
+    if skipped:
+        print(f"budget of {a.budget_s:g} s reached: left out {len(skipped)} rows "
+              f"({sorted({r['members'] for r in skipped})} members)", flush=True)
+    write_rows("studies.trainer.update_profile", a, rows, skipped)
 
 
 if __name__ == "__main__":

@@ -2,8 +2,9 @@
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from studies.trainer.update_profile import loop_launches, summarise_trace
+from studies.trainer.update_profile import compiled_side_by_side, jax_precision, loop_launches, summarise_trace
 
 
 def test_loop_launches_counts_only_the_loop_body():
@@ -30,3 +31,14 @@ def test_summarise_trace_reads_only_the_device_streams():
     assert out["kernels_per_update"] == 2.0
     assert out["busy_us_per_update"] == 5.0
     assert out["top_kernels_us_per_update"] == {"gemm": 4.0, "fusion": 1.0}
+
+
+def test_programs_compile_side_by_side_in_order():
+    shapes = [(4, 4), (8, 8), (2, 2)]
+    with jax.default_matmul_precision(jax_precision("bf16")):  # lowered at a train.py precision name
+        programs = [jax.jit(lambda x: x @ x).lower(jnp.ones(s)) for s in shapes]
+    assert jax_precision("tf32") == "TF32_TF32_F32" and jax_precision("highest") == "highest"
+    compiled = compiled_side_by_side(programs)
+    for shape, (executable, seconds) in zip(shapes, compiled):
+        np.testing.assert_allclose(np.asarray(executable(jnp.full(shape, 2.0))), np.full(shape, 4.0 * shape[0]))
+        assert seconds > 0
