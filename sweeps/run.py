@@ -30,8 +30,10 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]  # the repository: sweeps run
 # The figures --dry-run prices runs from: training runs and benchmarks, and the rate table (sweeps/estimate.py).
 DEFAULT_RESULTS = ROOT / "results"
 DEFAULT_THROUGHPUT = DEFAULT_RESULTS / "trainer" / "throughput.json"
-# Keys a sweep may set: every TrainConfig field except the run-directory plumbing.
-ALLOWED = {f.name for f in dataclasses.fields(TrainConfig)} - {"out", "resume", "overwrite", "progress"}
+# Keys a sweep may set: every TrainConfig field except the run-directory plumbing and the machine's
+# compilation cache (--compile-cache of this command).
+ALLOWED = {f.name for f in dataclasses.fields(TrainConfig)} - {"out", "resume", "overwrite", "progress",
+                                                               "compile_cache"}
 
 
 class SweepError(ValueError):
@@ -71,6 +73,9 @@ def load(path: pathlib.Path) -> tuple[dict[str, Any], list[Run]]:
     defaults = dict(doc.get("defaults", {}))
     grid = doc["grid"]
     for k, v in list(defaults.items()) + list(grid.items()):
+        if k == "compile_cache":
+            raise SweepError(f"{path}: 'compile_cache' is the machine's, not the sweep's: pass --compile-cache "
+                             "to python -m sweeps.run")
         if k not in ALLOWED:
             raise SweepError(f"{path}: '{k}' is not a train.py setting")
     for k, v in grid.items():
@@ -128,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--engine", choices=estimate.ENGINES, default="warp",
                    help="physics engine to price for where a run does not name one (auto picks warp on a CUDA GPU)")
     p.add_argument("--extra", default="", help="extra train.py flags, e.g. --extra='--total-steps 20000'")
+    p.add_argument("--compile-cache", default=None,
+                   help="train.py's --compile-cache for every run: a folder, or off (default: train.py's, "
+                        "$OPAC2_JAX_CACHE_DIR or the user's cache folder)")
     a = p.parse_args(argv)
     try:
         doc, runs = load(a.sweep)
@@ -136,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     root = a.out / doc["name"]
-    extra = a.extra.split()
+    extra = a.extra.split() + (["--compile-cache", a.compile_cache] if a.compile_cache is not None else [])
     if a.analyze:
         dirs = [str(root / r.name) for r in runs if rundir.is_run_dir(root / r.name)]
         if not dirs:

@@ -7,6 +7,7 @@ no cache); JAX's own `JAX_COMPILATION_CACHE_DIR`, left to JAX with its own setti
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import pathlib
 from typing import Mapping, Optional
@@ -15,11 +16,12 @@ ENV = "OPAC2_JAX_CACHE_DIR"
 AUTO, OFF = "auto", "off"
 # What a cache entry must be worth: programs that compile faster than this are not written (the
 # chunk and the evaluation take from seconds (the toy task on a CPU) to minutes). No size floor.
-# At most MAX_BYTES on disk, least recently used entries evicted first. Each is applied unless the
-# environment sets JAX's variable of that name.
+# At most 8 GiB on disk, least recently used entries evicted first (JAX needs filelock for that cap,
+# and without it fails every cache read, so the cap is set only where filelock imports). Each is
+# applied unless the environment sets JAX's variable of that name.
 SETTINGS = {"jax_persistent_cache_min_compile_time_secs": 1.0,
-            "jax_persistent_cache_min_entry_size_bytes": -1,
-            "jax_compilation_cache_max_size": 8 * 2**30}
+            "jax_persistent_cache_min_entry_size_bytes": -1}
+MAX_SIZE = ("jax_compilation_cache_max_size", 8 * 2**30)
 
 
 class CacheDirError(ValueError):
@@ -79,7 +81,10 @@ def enable(flag: str = AUTO) -> str:
         return f"off ({folder} is not writable: {problem})"
     jax.config.update("jax_enable_compilation_cache", True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
-    for name, value in SETTINGS.items():
+    settings = dict(SETTINGS)
+    if importlib.util.find_spec("filelock") is not None:
+        settings[MAX_SIZE[0]] = MAX_SIZE[1]
+    for name, value in settings.items():
         if name.upper() not in os.environ:
             jax.config.update(name, value)
     return str(folder)

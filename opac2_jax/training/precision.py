@@ -52,10 +52,16 @@ def dot_error(name: str) -> float:
     return float(np.abs(out - ref).max() / np.abs(ref).max())
 
 
+def short_name(name: str) -> str:
+    """The --matmul-precision name of `name` or of its jax value (TF32_TF32_F32 is tf32)."""
+    value = resolve(name)
+    return next(k for k, v in PRECISIONS.items() if v == value)
+
+
 def check(name: str) -> None:
-    """PrecisionError unless the default backend runs `name` as named: tf32 and bf16 must compile
-    and round like their inputs' format; the XLA hints are taken as they are."""
-    resolve(name)
+    """PrecisionError unless the default backend runs `name` as named: tf32 and bf16 (or their jax
+    values) must compile and round like their inputs' format; the XLA hints are taken as they are."""
+    name = short_name(name)
     if name not in EXACT:
         return
     import jax

@@ -67,6 +67,9 @@ def test_the_cpu_refuses_tf32_and_bf16_in_one_line():
         assert "\n" not in text and "use highest there, or run on a GPU" in text
     for name in ("highest", "high", "default"):
         precision.check(name)
+    for value in ("TF32_TF32_F32", "BF16_BF16_F32"):  # jax's own names of the two are checked alike
+        with pytest.raises(precision.PrecisionError, match=f"^--matmul-precision {precision.short_name(value)}: "):
+            precision.check(value)
 
 
 @pytest.mark.skipif(ON_CPU, reason="needs a backend with TF32 and bf16 matmuls (a GPU)")

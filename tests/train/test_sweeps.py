@@ -43,6 +43,18 @@ def test_shards_partition_the_runs():
         sweep.shard(runs, "4/4")
 
 
+def test_the_compile_cache_goes_to_every_run_and_not_in_the_file(tmp_path, monkeypatch):
+    f = tmp_path / "two.toml"
+    f.write_text('name = "two"\nfigure = "test"\n[defaults]\nenv = "ToyPointGoal"\n[grid]\nalgo = ["opac2", "sac"]\n')
+    commands = []
+    monkeypatch.setattr(sweep.subprocess, "call", lambda cmd: commands.append(cmd) or 0)
+    assert sweep.main([str(f), "--out", str(tmp_path / "runs"), "--compile-cache", str(tmp_path / "xla")]) == 0
+    assert len(commands) == 2 and all(c[-2:] == ["--compile-cache", str(tmp_path / "xla")] for c in commands)
+    (tmp_path / "bad.toml").write_text(f.read_text().replace('[grid]', 'compile_cache = "off"\n[grid]'))
+    with pytest.raises(sweep.SweepError, match="'compile_cache' is the machine's, not the sweep's"):
+        sweep.load(tmp_path / "bad.toml")
+
+
 def test_micro_sweep_end_to_end(tmp_path, capsys):
     """Two toy runs through train.py child processes; their sizes are the other toy tests' (TOY, two
     seeds), so the children load those programs from the compilation cache."""
