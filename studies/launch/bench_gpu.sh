@@ -15,23 +15,27 @@
 #   until STAB_BUDGET s (default 500) and writes each finished block to $OUT/stability_blocks.jsonl.
 #   File them into the record with
 #   `python -m studies.envs.stability_collect --blocks $OUT/stability_blocks.jsonl` before the next run.
-#   throughput: (a) the update alone (OPAC²) at UPDATE_MEMBERS (5,10,20,40,80,160; empty: skip) members
-#   at UPDATE_PRECISIONS (highest,tf32,bf16), the precisions of one size compiled side by side, no new
-#   size past UPDATE_BUDGET s (170); (b) OPAC² on THROUGHPUT_ENVS (PointGoal2 PointButton2 PointPush2) for
-#   THROUGHPUT_STEPS (50000) env steps per member, the flags of results/PointGoal2's runs otherwise,
-#   in the arms of THROUGHPUT_ARMS (packed_tf32 serial_tf32 packed_highest serial_highest): serial =
-#   one train.py process per task (5 members each), packed = one process of all three (15 members);
-#   each process starts only while ARM_MIN_S (75) of the part's THROUGHPUT_DEADLINE (570 s) are left,
-#   and is stopped at the deadline; then a warm restart of the first finished process (one
-#   iteration's budget, same compilation cache) for the cached compile. The compilation cache is
-#   OPAC2_JAX_CACHE_DIR (default /tmp/opac2_xla_throughput), emptied first unless THROUGHPUT_WARM=1.
-#   Writes $OUT/update_members.json and $OUT/throughput_runs.json (studies/launch/README.md).
-# Every part runs on the default physics engine (impl=auto: Warp on a CUDA GPU where warp-lang imports);
-# the first line says which one that is here.
+#   throughput: what a GPU-minute buys. (1) The update alone (OPAC²) at UPDATE_MEMBERS (5,10,20,40,80,160;
+#   empty: skip) members at UPDATE_PRECISIONS (highest,tf32,bf16), the precisions of one size compiled
+#   side by side, no new size past UPDATE_BUDGET s (120). (2) OPAC² on THROUGHPUT_ENVS (PointGoal2
+#   PointButton2 PointPush2) for THROUGHPUT_STEPS (50000; 1M does not fit one job) env steps per member,
+#   results/PointGoal2's flags otherwise, in the arms of THROUGHPUT_ARMS (packed_tf32 serial_tf32
+#   packed_highest serial_highest): serial = one train.py process per task after another (5 members
+#   each), packed = one process of all three (15 members). A process starts only while ARM_MIN_S (75)
+#   of the job's THROUGHPUT_DEADLINE (570 s) are left and is stopped at the deadline; then a restart
+#   of the first finished process (one iteration, the same compilation cache) gives the cached
+#   compile. The cache is OPAC2_JAX_CACHE_DIR (default /tmp/opac2_xla_throughput), emptied first
+#   unless THROUGHPUT_WARM=1. On a cold cache a process compiles for about 1.5 min, so one job runs
+#   about four processes: THROUGHPUT_ARMS and UPDATE_MEMBERS= split the rest into a second job.
+#   Writes $OUT/update_members.json, $OUT/throughput_runs.json (studies.trainer.throughput_summary)
+#   and $OUT/throughput_runs.tgz. THROUGHPUT_DRY=1 prints the commands instead (no GPU needed).
+# Every part runs on the default physics engine (impl=auto: Warp on a CUDA GPU where warp-lang
+# imports); the first lines say which card and engine that is here.
 set -u
 export PYTHONUNBUFFERED=1 JAX_DEFAULT_MATMUL_PRECISION=highest
-CARD=$(nvidia-smi --query-gpu=name,driver_version --format=csv,noheader | head -n 1); echo "$CARD"
-python3 -c "import jax; from envs_mjx.engine import resolve_impl; e = resolve_impl('auto'); print('physics engine (impl=auto):', e, 'on', jax.devices()[0].device_kind, '' if e == 'warp' else '(no warp-lang here: studies/launch/README.md says how to bring it)')" 2>&1 | grep -v "import warp\|import mujoco_warp"
+CARD=$(nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null | head -n 1)
+echo "${CARD:-no NVIDIA card (nvidia-smi gave nothing)}"
+. "$(dirname "$0")/engine.sh"; say_engine
 PARTS=${*:-goal2}
 STAB_ENVS=${STAB_ENVS:-DoggoGoal2 DoggoButton2 DoggoPush2 CarGoal2 CarButton2 CarPush2}
 for part in $PARTS; do
@@ -94,46 +98,51 @@ for part in $PARTS; do
       timeout 560 python3 -m studies.envs.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1
       echo "fidelity rc $?"; tail -n 10 "$OUT/fidelity.log" ;;
-    throughput)  # what a GPU-minute buys: the update alone by members and precision, then the three Point tasks one
-      # after another and packed, each process's whole wall (the usage above)
-      t_end=$(( $(date +%s) + ${THROUGHPUT_DEADLINE:-570} ))
-      if [ -n "${UPDATE_MEMBERS-5,10,20,40,80,160}" ]; then
-        timeout $(( ${UPDATE_BUDGET:-170} + 100 )) python3 -m studies.trainer.update_profile --algos opac2 \
-          --members "${UPDATE_MEMBERS-5,10,20,40,80,160}" --precision "${UPDATE_PRECISIONS:-highest,tf32,bf16}" \
-          --updates 300 --budget-s ${UPDATE_BUDGET:-170} --label main --out "$OUT/update_members.json" \
-          > "$OUT/update_members.log" 2>&1
-        echo "update members rc $?"; grep -v '^{' "$OUT/update_members.log" | tail -n 3
+    throughput)  # the update alone by members and precision, then the Point tasks serial and packed (usage above)
+      t_end=$(( $(date +%s) + ${THROUGHPUT_DEADLINE:-570} )); dry=${THROUGHPUT_DRY:-0}
+      members=${UPDATE_MEMBERS-5,10,20,40,80,160}
+      if [ -n "$members" ]; then
+        cmd="python3 -m studies.trainer.update_profile --algos opac2 --members $members --precision ${UPDATE_PRECISIONS:-highest,tf32,bf16} --updates 300 --budget-s ${UPDATE_BUDGET:-120} --label main --out $OUT/update_members.json"
+        if [ "$dry" = 1 ]; then echo "would run: $cmd"; else
+          timeout $(( ${UPDATE_BUDGET:-120} + 100 )) $cmd > "$OUT/update_members.log" 2>&1
+          echo "update members rc $?"; grep -v '^{' "$OUT/update_members.log" | tail -n 3
+        fi
       fi
-      R=runs/throughput; rm -rf "$R"; mkdir -p "$R"; echo "$CARD" > "$R/card.txt"
+      R=runs/throughput
       export OPAC2_JAX_CACHE_DIR=${OPAC2_JAX_CACHE_DIR:-/tmp/opac2_xla_throughput}
-      [ "${THROUGHPUT_WARM:-0}" = 1 ] || rm -rf "$OPAC2_JAX_CACHE_DIR"
+      if [ "$dry" != 1 ]; then
+        rm -rf "$R"; mkdir -p "$R"; echo "$CARD" > "$R/card.txt"
+        [ "${THROUGHPUT_WARM:-0}" = 1 ] || rm -rf "$OPAC2_JAX_CACHE_DIR"
+      fi
       first=""; TASKS=${THROUGHPUT_ENVS:-PointGoal2 PointButton2 PointPush2}
-      one() {  # ARM LABEL STEPS MIN_S: one train.py process, its wall and exit code in LABEL.run.json
+      one() {  # ARM LABEL STEPS MIN_S: one train.py process; its wall and exit code go to LABEL.run.json
         local arm=$1 label=$2 steps=$3 envs=$2 prec=${1#*_} left=$(( t_end - $(date +%s) ))
         [ "$label" = packed ] && envs=$(echo $TASKS | tr ' ' ,)
+        local cmd="python3 train.py --algo opac2 --env $envs --num-seeds 5 --total-steps $steps --num-envs 256 --checkpoint-every 0 --no-progress --eval-every 100000 --matmul-precision $prec --out $R/$arm/$label"
+        if [ "$dry" = 1 ]; then echo "would run: $cmd"; [ -z "$first" ] && first="$prec $label"; return; fi
         if [ $left -lt $4 ]; then
           echo "{\"arm\": \"$arm\", \"label\": \"$label\", \"left_s\": $left}" >> "$R/skipped.jsonl"
-          echo "$arm $label: skipped, $left s of the part left"; return
+          echo "$arm $label: skipped, $left s of the job left"; return
         fi
         mkdir -p "$R/$arm"
-        local cmd="python3 train.py --algo opac2 --env $envs --num-seeds 5 --total-steps $steps --num-envs 256 --checkpoint-every 0 --no-progress --eval-every 100000 --matmul-precision $prec --out $R/$arm/$label"
         local n; n=$(ls "$OPAC2_JAX_CACHE_DIR" 2>/dev/null | grep -c -- '-cache$')
-        local s; s=$(date +%s%N); timeout -k 20 $left $cmd > "$R/$arm/$label.log" 2>&1; local rc=$?
+        # --preserve-status: a run the deadline stops exits 0 after its chunk, with its timing.json
+        local s; s=$(date +%s%N); timeout --preserve-status -k 20 $left $cmd > "$R/$arm/$label.log" 2>&1; local rc=$?
         local ms=$(( ($(date +%s%N) - s) / 1000000 ))
         printf '{"arm": "%s", "label": "%s", "rc": %d, "wall_ms": %d, "cache_entries_before": %d, "command": "%s"}\n' \
           "$arm" "$label" $rc $ms $n "$cmd" > "$R/$arm/$label.run.json"
-        local engine; engine=$(find "$R/$arm" -path "*$label*" -name config.json | head -n 1 | xargs -r python3 -c \
-          "import json, sys; print(json.load(open(sys.argv[1])).get('engine'))")
-        echo "$arm $label: rc $rc, wall $(( ms / 1000 )) s, engine ${engine:-?}"; grep "compiled in" "$R/$arm/$label.log"
+        echo "$arm $label: rc $rc, wall $(( ms / 1000 )) s, engine $(recorded_engine "$R/$arm/$label")"
+        grep "compiled in" "$R/$arm/$label.log"
         [ $rc = 0 ] && [ -z "$first" ] && first="$prec $label"
       }
       for arm in ${THROUGHPUT_ARMS:-packed_tf32 serial_tf32 packed_highest serial_highest}; do
         case $arm in packed_*) labels=packed ;; *) labels=$TASKS ;; esac
         for label in $labels; do one "$arm" "$label" ${THROUGHPUT_STEPS:-50000} ${ARM_MIN_S:-75}; done
       done
-      # the first finished process again, for one iteration: start-up and compile from the cache
+      # the first finished process again, for one iteration: its start-up and compile from the cache
       [ -n "$first" ] && one "restart_${first% *}" "${first#* }" 256 45
-      python3 -m studies.trainer.throughput_summary "$R" --updates "$OUT/update_members.json" \
+      [ "$dry" = 1 ] && continue
+      python3 -m studies.trainer.throughput_summary collect "$R" --updates "$OUT/update_members.json" \
         --out "$OUT/throughput_runs.json"
       echo "throughput summary rc $?"
       tar czf "$OUT/throughput_runs.tgz" --exclude=checkpoints -C runs throughput ;;

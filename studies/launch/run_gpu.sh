@@ -8,8 +8,12 @@
 # TAG names a variant's folders (<algo>_<TAG>), so that e.g. runs with resets sit beside those without.
 # Processes on one GPU time-slice it: three side by side took as long in total as one after another
 # (results/README.md), so SERIAL=1 runs the algorithms in turn and finishes the first one soonest.
+# The runs take the default physics engine (impl=auto: Warp on a CUDA GPU where warp-lang imports)
+# unless the flags name one (--physics impl=jax); `start` says which one auto picks here, `wait`
+# which one each run recorded.
 set -uo pipefail
 MODE=$1; ENV=$2; shift 2
+. "$(dirname "$0")/engine.sh"
 ROOT=runs/gpu/$ENV
 ALGOS=${ALGOS:-opac2 sac td3}
 N_ALGOS=$(echo $ALGOS | wc -w)
@@ -19,6 +23,7 @@ if [ "$MODE" = start ]; then
   export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 JAX_DEFAULT_MATMUL_PRECISION=highest PYTHONUNBUFFERED=1
   COMMIT=$(git rev-parse --short HEAD 2>/dev/null || cat .commit 2>/dev/null || echo unknown)
   CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -n 1)
+  say_engine  # before the runs take their share of the card
   SCRIPT=""
   for ALGO in $ALGOS; do
     D=$(run_dir "$ALGO")
@@ -44,7 +49,7 @@ elif [ "$MODE" = wait ]; then
   done
   for ALGO in $ALGOS; do
     D=$(run_dir "$ALGO")
-    echo "== $D"; tail -n 4 "$D.meta/train.log" 2>/dev/null
+    echo "== $D (engine $(recorded_engine "$D"))"; tail -n 4 "$D.meta/train.log" 2>/dev/null
     [ -d "$D" ] && cp "$D.meta/"* "$D/"
   done
   nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv,noheader

@@ -2,7 +2,8 @@
 env-steps per second over each way of running the same work's whole wall (start-up, compile, training,
 evaluation), measured at the job's budget and projected to a full-length run.
 
-    python -m studies.trainer.throughput_summary runs/throughput [--updates update_members.json] --out throughput_runs.json
+    python -m studies.trainer.throughput_summary collect runs/throughput [--updates update_members.json] --out throughput_runs.json
+    python -m studies.trainer.throughput_summary table throughput_runs.json --out results/trainer/throughput_runs.md
 
 The folder holds one folder per arm (`<mode>_<precision>`: `serial_tf32`, `packed_highest`, ...), and in
 it, per train.py process, `<label>.run.json` (written by the launcher: rc, wall_ms, command, ...)
@@ -17,7 +18,7 @@ first call), and one evaluation at the measured cost for every --eval-every step
 one). `restart_<precision>` holds the warm restart: its compile_s is a compile from the cache. A process
 stopped before its --total-steps (the launcher's deadline) says `cut_short`. With --updates, the
 update-alone rows (`studies.trainer.update_profile`) come along, with member-updates per second.
-Pure Python: reads JSON only."""
+`table` turns that JSON into the Markdown tables of results/trainer/. Pure Python: reads JSON only."""
 
 from __future__ import annotations
 
@@ -184,18 +185,69 @@ def summarize(runs: pathlib.Path, target_steps: int = TARGET_STEPS,
     return out
 
 
-def main(argv: Optional[list[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", type=pathlib.Path, help="the folder of arms (runs/throughput)")
-    p.add_argument("--out", type=pathlib.Path, required=True, help="the JSON file to write")
-    p.add_argument("--target-steps", type=int, default=TARGET_STEPS, help="env steps per member to project to")
-    p.add_argument("--updates", type=pathlib.Path, default=None, help="update_profile JSON of the same job")
-    a = p.parse_args(argv)
-    if not a.runs.is_dir():
-        print(f"error: {a.runs}: no such folder", file=sys.stderr)
-        return 2
-    out = summarize(a.runs, a.target_steps, a.updates)
-    a.out.write_text(json.dumps(out, indent=2) + "\n")
+def _num(value: Optional[float], digits: int = 0) -> str:
+    return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:,.{digits}f}"
+
+
+PRECISION_ORDER = {"highest": 0, "high": 1, "default": 2, "tf32": 3, "bf16": 4}
+
+
+def _update_rows(updates: dict[str, Any]) -> list[str]:
+    """Update-alone rows: µs per update of all members, member-updates/s, and the speed-up over fp32."""
+    fp32 = {r["members"]: r["us_per_update"] for r in updates["rows"]
+            if r.get("precision") == "highest" and r.get("us_per_update")}
+    lines = ["| members | precision | µs per update | member-updates/s | vs fp32 |", "|---|---|---|---|---|"]
+    for r in sorted(updates["rows"], key=lambda r: (r["members"], PRECISION_ORDER.get(r.get("precision"), 9))):
+        if not r.get("us_per_update"):
+            lines.append(f"| {r['members']} | {r.get('precision')} | {r.get('error', 'no figure')} | | |")
+            continue
+        base = fp32.get(r["members"])
+        lines.append(f"| {r['members']} | {r['precision']} | {_num(r['us_per_update'], 1)} | "
+                     f"{_num(r['member_updates_per_s'])} | {_num(base / r['us_per_update'], 2) + 'x' if base else '–'} |")
+    if updates.get("skipped"):
+        sizes = sorted({r["members"] for r in updates["skipped"]})
+        lines.append(f"\nLeft out by the time budget: {', '.join(map(str, sizes))} members.")
+    return lines
+
+
+def table(doc: dict[str, Any]) -> str:
+    """The Markdown of a `summarize` JSON: the update alone, each arm's whole wall and its projection,
+    the ratios, and what was skipped or cut short."""
+    target = doc["target_steps"]
+    lines = [f"# Throughput on {doc.get('card') or 'an unnamed card'}\n"]
+    if doc.get("updates"):
+        lines += [f"## The update alone (OPAC², {doc['updates'].get('device_kind')})\n", *_update_rows(doc["updates"]), ""]
+    lines += ["## The three tasks, one after another (serial) and in one program (packed)\n",
+              "Member env-steps/s = members x env steps per member / the processes' whole wall (start-up, "
+              f"compile, training, evaluation). Projected: the same start-up and compile, the steady training "
+              f"rate and the measured cost per evaluation, at {target:,} steps per member.\n",
+              "| arm | members | steps per member | wall s | compile s | train s | eval s | other s | "
+              f"member env-steps/s | at {target:,}: wall s | at {target:,}: member env-steps/s |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, arm in doc["arms"].items():
+        m, pr = arm.get("measured"), arm.get("projected")
+        if m is None:
+            errors = "; ".join(f"{p['label']}: {p.get('error')}" for p in arm["processes"])
+            lines.append(f"| {name} | | | | | | | | no process finished ({errors}) | | |")
+            continue
+        flag = "" if arm["complete"] else " (incomplete)"
+        lines.append(f"| {name}{flag} | {m['members']} | {', '.join(f'{s:,}' for s in m['steps_per_member'])} | "
+                     f"{_num(m['wall_s'])} | {_num(m['compile_s'])} | {_num(m['train_s'])} | {_num(m['eval_s'])} | "
+                     f"{_num(m['other_s'])} | {_num(m['member_env_steps_per_s'])} | {_num(pr['wall_s'])} | "
+                     f"{_num(pr['member_env_steps_per_s'])} |")
+    if doc["ratios"]:
+        lines += ["", "| ratio of member env-steps/s | measured | projected |", "|---|---|---|"]
+        lines += [f"| {k} | {_num(v['measured'], 2)} | {_num(v['projected'], 2)} |" for k, v in doc["ratios"].items()]
+    notes = [doc["note"]] if doc.get("note") else []
+    notes += [f"{p['label']} of {name} stopped at the deadline, at {p['steps_per_member']:,} steps per member"
+              for name, arm in doc["arms"].items() for p in arm["processes"] if p.get("cut_short")]
+    notes += [f"{s['arm']} {s['label']}: not started, {s['left_s']} s of the job left" for s in doc.get("skipped", [])]
+    if notes:
+        lines += ["", *[f"- {n}" for n in notes]]
+    return "\n".join(lines) + "\n"
+
+
+def _print_summary(out: dict[str, Any], target_steps: int) -> None:
     for r in (out.get("updates") or {}).get("rows", []):
         print(f"update alone, {r['members']} members, {r['precision']}: " + (
             f"{r['us_per_update']:.1f} us, {r['member_updates_per_s']:,.0f} member-updates/s"
@@ -207,10 +259,39 @@ def main(argv: Optional[list[str]] = None) -> int:
             continue
         print(f"{name}: {m['members']} members, {m['wall_s']:.0f} s wall (compile {m['compile_s']:.0f}, train "
               f"{m['train_s']:.0f}, eval {m['eval_s']:.0f}): {m['member_env_steps_per_s']:,.0f} member-env-steps/s; "
-              f"at {a.target_steps:,} steps {pr['member_env_steps_per_s']:,.0f}/s"
+              f"at {target_steps:,} steps {pr['member_env_steps_per_s']:,.0f}/s"
               + ("" if arm["complete"] else " (incomplete)"))
     if "note" in out:
         print(out["note"])
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m studies.trainer.throughput_summary", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("collect", help="the run folders of the job into its JSON")
+    c.add_argument("runs", type=pathlib.Path, help="the folder of arms (runs/throughput)")
+    c.add_argument("--out", type=pathlib.Path, required=True, help="the JSON file to write")
+    c.add_argument("--target-steps", type=int, default=TARGET_STEPS, help="env steps per member to project to")
+    c.add_argument("--updates", type=pathlib.Path, default=None, help="update_profile JSON of the same job")
+    t = sub.add_parser("table", help="the job's JSON into Markdown tables")
+    t.add_argument("json", type=pathlib.Path, help="the JSON that collect wrote")
+    t.add_argument("--out", type=pathlib.Path, required=True, help="the Markdown file to write")
+    a = p.parse_args(argv)
+    if a.command == "table":
+        doc = _json(a.json)
+        if doc is None or "arms" not in doc:
+            print(f"error: {a.json}: not a JSON of throughput_summary collect", file=sys.stderr)
+            return 2
+        a.out.write_text(table(doc))
+        print(a.out)
+        return 0
+    if not a.runs.is_dir():
+        print(f"error: {a.runs}: no such folder", file=sys.stderr)
+        return 2
+    out = summarize(a.runs, a.target_steps, a.updates)
+    a.out.write_text(json.dumps(out, indent=2) + "\n")
+    _print_summary(out, a.target_steps)
     return 0
 
 

@@ -92,10 +92,10 @@ def test_failed_processes_leave_their_arm_incomplete(tmp_path):
 def test_the_cli_writes_the_json(tmp_path, capsys):
     runs = tmp_path / "runs"
     _process(runs / "serial_tf32", "PointGoal2", {"PointGoal2": "PointGoal2"}, timing=TIMING)
-    assert ts.main([str(runs), "--out", str(tmp_path / "t.json")]) == 0
+    assert ts.main(["collect", str(runs), "--out", str(tmp_path / "t.json")]) == 0
     assert json.loads((tmp_path / "t.json").read_text())["arms"]["serial_tf32"]["measured"]["members"] == 5
     assert "serial_tf32: 5 members, 100 s wall" in capsys.readouterr().out
-    assert ts.main([str(tmp_path / "none"), "--out", str(tmp_path / "u.json")]) == 2
+    assert ts.main(["collect", str(tmp_path / "none"), "--out", str(tmp_path / "u.json")]) == 2
 
 
 def test_a_process_stopped_at_the_deadline_says_so(tmp_path):
@@ -116,3 +116,34 @@ def test_the_update_rows_come_along(tmp_path):
     assert got["rows"][0]["member_updates_per_s"] == pytest.approx(20 * 1e6 / 500)
     assert got["rows"][1]["member_updates_per_s"] is None and got["skipped"] == doc["skipped"]
     assert ts.updates(tmp_path / "missing.json") is None
+
+
+def test_the_table_of_a_job(tmp_path):
+    runs = tmp_path / "runs"
+    for env in ("PointGoal2", "PointButton2", "PointPush2"):
+        _process(runs / "serial_tf32", env, {env: env}, timing=TIMING)
+    _process(runs / "packed_tf32", "packed", {f"packed/{e}": e for e in ("PointGoal2", "PointButton2", "PointPush2")},
+             wall_ms=150_000, timing={"compile_s": 50.0, "train_s": 80.0, "eval_s": 12.0})
+    (runs / "card.txt").write_text("NVIDIA H100 80GB HBM3, 580.1\n")
+    (runs / "skipped.jsonl").write_text('{"arm": "serial_highest", "label": "PointGoal2", "left_s": 40}\n')
+    updates = {"device_kind": "NVIDIA H100 80GB HBM3", "rows": [
+        {"algo": "opac2", "precision": "tf32", "members": 5, "us_per_update": 200.0},
+        {"algo": "opac2", "precision": "highest", "members": 5, "us_per_update": 300.0},
+        {"algo": "opac2", "precision": "bf16", "members": 160, "error": "RuntimeError: out of memory"}],
+        "skipped": [{"algo": "opac2", "members": 160, "precision": "highest"}]}
+    (tmp_path / "u.json").write_text(json.dumps(updates))
+    assert ts.main(["collect", str(runs), "--updates", str(tmp_path / "u.json"), "--out", str(tmp_path / "t.json")]) == 0
+    assert ts.main(["table", str(tmp_path / "t.json"), "--out", str(tmp_path / "t.md")]) == 0
+    lines = (tmp_path / "t.md").read_text().splitlines()
+    assert lines[0] == "# Throughput on NVIDIA H100 80GB HBM3, 580.1"
+    rows = [line for line in lines if line.startswith("| 5 |")]
+    assert rows == ["| 5 | highest | 300.0 | 16,667 | 1.00x |", "| 5 | tf32 | 200.0 | 25,000 | 1.50x |"]
+    assert "| 160 | bf16 | RuntimeError: out of memory | | |" in lines and "Left out by the time budget: 160 members." in lines
+    # 15 members x 50,000 steps over 300 s of three processes' walls, and over 150 s of one
+    assert "| serial_tf32 | 15 | 50,000 | 300 | 120 | 135 | 30 | 15 | 2,500 |" in "\n".join(lines)
+    assert "| packed_tf32 | 15 | 50,000 | 150 | 50 | 80 | 12 | 8 | 5,000 |" in "\n".join(lines)
+    assert "| packed_tf32/serial_tf32 | 2.00 |" in "\n".join(lines)
+    assert "- serial_highest PointGoal2: not started, 40 s of the job left" in lines
+    assert any(line.startswith("- the runs stopped at 50,000 env steps per member") for line in lines)
+    (tmp_path / "bad.json").write_text("{}")
+    assert ts.main(["table", str(tmp_path / "bad.json"), "--out", str(tmp_path / "b.md")]) == 2
