@@ -60,13 +60,14 @@ def init_inputs(seeds: Sequence[int], hparams: list[Any]) -> tuple[jax.Array, An
 
 
 def trainer(plan: RunPlan, envs: Sequence[Env], **loop_overrides: Any) -> Trainer:
-    """The device loop of the plan (one task; several tasks share one program)."""
+    """The device loop of the plan (one task; several tasks share one program), its networks at the
+    plan's --matmul-precision."""
     import dataclasses
 
     from opac2_jax.training import precision
 
     spec = dataclasses.replace(plan.loop, **loop_overrides) if loop_overrides else plan.loop
-    algo = precision.learner_at(algos.get(plan.algo), plan.matmul_precision)  # the networks at --matmul-precision
+    algo = precision.learner_at(algos.get(plan.algo), plan.matmul_precision)
     if not plan.packed:
         return Trainer(envs[0], algo, plan.tasks[0].algo_config, spec)
     return Trainer(list(envs), algo, [t.algo_config for t in plan.tasks], spec,

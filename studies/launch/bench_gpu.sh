@@ -25,7 +25,7 @@
 #   of the job's THROUGHPUT_DEADLINE (570 s) are left and is stopped at the deadline; then a restart
 #   of the first finished process (one iteration, the same compilation cache) gives the cached
 #   compile. The cache is OPAC2_JAX_CACHE_DIR (default /tmp/opac2_xla_throughput), emptied first
-#   unless THROUGHPUT_WARM=1. On a cold cache a process compiles for about 1.5 min, so one job runs
+#   unless THROUGHPUT_WARM=1. A cold compile took 76-138 s in the 1M runs of results/, so one job runs
 #   about four processes: THROUGHPUT_ARMS and UPDATE_MEMBERS= split the rest into a second job.
 #   Writes $OUT/update_members.json, $OUT/throughput_runs.json (studies.trainer.throughput_summary)
 #   and $OUT/throughput_runs.tgz. THROUGHPUT_DRY=1 prints the commands instead (no GPU needed).

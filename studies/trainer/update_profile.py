@@ -208,14 +208,24 @@ def dot_errors(precisions: list[str]) -> dict[str, float | None]:
     return out
 
 
+def error_row(label: str, algo: str, members: int, precision: str, err: Exception) -> dict:
+    """The row of a program that did not lower, compile or run: its exception's first line."""
+    return {"label": label, "precision": precision, "algo": algo, "members": members,
+            "error": f"{type(err).__name__}: {(str(err).splitlines() or [''])[0]}"}
+
+
 def compiled_side_by_side(programs: list) -> list[tuple[object, float]]:
     """(executable, seconds) of each lowered program, compiled in threads at once (XLA compiles outside
-    the GIL), so that a sweep of shapes and precisions spends the compile time of about one."""
+    the GIL), so that a sweep of shapes and precisions spends the compile time of about one. A program
+    the backend cannot compile gives its exception in place of the executable."""
     from concurrent.futures import ThreadPoolExecutor
 
     def timed(lowered):
         t = time.perf_counter()
-        return lowered.compile(), time.perf_counter() - t
+        try:
+            return lowered.compile(), time.perf_counter() - t
+        except (ValueError, RuntimeError) as err:  # e.g. a dot algorithm the backend has no kernel for
+            return err, time.perf_counter() - t
 
     with ThreadPoolExecutor(max_workers=max(1, len(programs))) as pool:
         return list(pool.map(timed, programs))
@@ -243,16 +253,27 @@ def main() -> None:
                 continue
             # Every precision of one shape compiled at once, then timed one after the other.
             programs, runnable = [], []
+
+            def failed(prec: str, err: Exception) -> None:
+                rows.append(error_row(a.label, name, m, prec, err))
+                print(json.dumps(rows[-1]), flush=True)
+
             for prec in precisions:
                 try:
                     programs.append(lowered_update(name, m, a.updates, prec))
                     runnable.append(prec)
                 except (ValueError, RuntimeError) as err:  # a precision this backend has no matmul for
-                    rows.append({"label": a.label, "precision": prec, "algo": name, "members": m,
-                                 "error": f"{type(err).__name__}: {str(err).splitlines()[0]}"})
+                    failed(prec, err)
             compiled = compiled_side_by_side([lowered for lowered, _ in programs])
             for prec, (_, args), (executable, compile_s) in zip(runnable, programs, compiled):
-                row = measure(name, m, a.updates, executable, args, compile_s, a.trace, prec)
+                if isinstance(executable, Exception):
+                    failed(prec, executable)
+                    continue
+                try:
+                    row = measure(name, m, a.updates, executable, args, compile_s, a.trace, prec)
+                except RuntimeError as err:  # out of device memory, say
+                    failed(prec, err)
+                    continue
                 rows.append({"label": a.label, "precision": prec, "dot_rel_err": errors[prec],
                              "compiled_with": len(runnable), **row})
                 print(json.dumps({k: v for k, v in rows[-1].items() if k != "launches_by_op"}), flush=True)

@@ -4,7 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from studies.trainer.update_profile import compiled_side_by_side, jax_precision, loop_launches, summarise_trace
+from studies.trainer.update_profile import (compiled_side_by_side, error_row, jax_precision, loop_launches,
+                                            summarise_trace)
 
 
 def test_loop_launches_counts_only_the_loop_body():
@@ -42,3 +43,20 @@ def test_programs_compile_side_by_side_in_order():
     for shape, (executable, seconds) in zip(shapes, compiled):
         np.testing.assert_allclose(np.asarray(executable(jnp.full(shape, 2.0))), np.full(shape, 4.0 * shape[0]))
         assert seconds > 0
+
+
+class _Refused:
+    """A lowered program whose compile the backend refuses, as XLA refuses a dot algorithm it lacks."""
+
+    def compile(self):
+        raise RuntimeError("UNIMPLEMENTED: no TF32 dot here\nmore detail")
+
+
+def test_a_program_the_backend_cannot_compile_gives_its_error_in_place():
+    good = jax.jit(lambda x: x + 1).lower(jnp.ones(3))
+    (ok, _), (bad, seconds) = compiled_side_by_side([good, _Refused()])
+    np.testing.assert_allclose(np.asarray(ok(jnp.zeros(3))), np.ones(3))
+    assert isinstance(bad, RuntimeError) and seconds >= 0
+    assert error_row("main", "opac2", 5, "tf32", bad) == {
+        "label": "main", "precision": "tf32", "algo": "opac2", "members": 5,
+        "error": "RuntimeError: UNIMPLEMENTED: no TF32 dot here"}
