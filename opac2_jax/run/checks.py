@@ -8,6 +8,7 @@ from typing import Any
 
 from opac2_jax import allowed_values as domains
 from opac2_jax.run.flags import HPARAM_FLAGS, TEST_ENVS, ConfigError, TrainConfig, flag, hparam_domain_text
+from opac2_jax.training import precision
 
 
 def task_names(cfg: TrainConfig) -> tuple[str, ...]:
@@ -60,8 +61,10 @@ def validate(cfg: TrainConfig) -> None:
             raise ConfigError(f"--{name.replace('_', '-')}: {cfg.algo} has no such hyperparameter")
     if cfg.distributed not in ("auto", "on", "off"):
         raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
-    if cfg.matmul_precision not in ("highest", "high", "default"):
-        raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
+    try:
+        precision.resolve(cfg.matmul_precision)
+    except precision.PrecisionError as exc:
+        raise ConfigError(str(exc)) from None
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     if cfg.physics and any(name in TEST_ENVS for name in names):

@@ -21,7 +21,7 @@ from opac2_jax.run.flags import ConfigError, TrainConfig, config_from_json, conf
 
 # Settings that may differ between a run and its resume.
 RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
-             "distributed", "first_chunk_timeout"}
+             "distributed", "first_chunk_timeout", "compile_cache"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,7 +88,8 @@ class RunPlan:
     chunk_steps: int  # env steps per member between two records
     devices: str
     distributed: str
-    matmul_precision: str
+    matmul_precision: str  # --matmul-precision's name (training.precision resolves it)
+    compile_cache: str  # --compile-cache (training.compile_cache chooses the folder)
     progress: bool
     tensorboard: bool
     drop_diverged: bool
@@ -146,7 +147,7 @@ def merge_resume(cli: TrainConfig) -> TrainConfig:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
                                tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
-                               first_chunk_timeout=cli.first_chunk_timeout,
+                               first_chunk_timeout=cli.first_chunk_timeout, compile_cache=cli.compile_cache,
                                # the saved topology unless the command line names another
                                devices=cli.devices if cli.devices != default.devices else saved.devices,
                                distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
@@ -255,7 +256,8 @@ def resolve(cli: TrainConfig, check_run_dir: bool = True) -> RunPlan:
         checkpoints=CheckpointSpec(cfg.checkpoint_every, cfg.keep_checkpoints, cfg.buffer_checkpoint),
         run_dir=program_dir, resume=cfg.resume is not None, overwrite=cfg.overwrite, seed=cfg.seed,
         end_step=cfg.end_step, chunk_steps=cfg.chunk_iterations * cfg.num_envs, devices=cfg.devices,
-        distributed=cfg.distributed, matmul_precision=cfg.matmul_precision, progress=cfg.progress,
+        distributed=cfg.distributed, matmul_precision=cfg.matmul_precision,
+        compile_cache=cfg.compile_cache, progress=cfg.progress,
         tensorboard=cfg.tensorboard, drop_diverged=cfg.drop_diverged, first_chunk_timeout=cfg.first_chunk_timeout,
         flags=_frozen(config_to_json(dataclasses.replace(cfg, resume=None))),
         notes=tuple(notes.adjustments(cfg, 0)))
