@@ -217,7 +217,7 @@ def table(doc: dict[str, Any]) -> str:
     lines = [f"# Throughput on {doc.get('card') or 'an unnamed card'}\n"]
     if doc.get("updates"):
         lines += [f"## The update alone (OPAC², {doc['updates'].get('device_kind')})\n", *_update_rows(doc["updates"]), ""]
-    lines += ["## The three tasks, one after another (serial) and in one program (packed)\n",
+    lines += ["## The tasks, one after another (serial) and in one program (packed)\n",
               "Member env-steps/s = members x env steps per member / the processes' whole wall (start-up, "
               f"compile, training, evaluation). Projected: the same start-up and compile, the steady training "
               f"rate and the measured cost per evaluation, at {target:,} steps per member.\n",
