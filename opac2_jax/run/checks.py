@@ -8,6 +8,7 @@ from typing import Any
 
 from opac2_jax import allowed_values as domains
 from opac2_jax.run.flags import HPARAM_FLAGS, TEST_ENVS, ConfigError, TrainConfig, flag, hparam_domain_text
+from opac2_jax.training import precision
 
 
 def task_names(cfg: TrainConfig) -> tuple[str, ...]:
@@ -62,8 +63,10 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
     if cfg.eval_mode not in ("auto", "lanes", "separate"):
         raise ConfigError(f"--eval-mode must be auto, lanes or separate, got {cfg.eval_mode!r}")
-    if cfg.matmul_precision not in ("highest", "high", "default"):
-        raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
+    try:
+        precision.resolve(cfg.matmul_precision)
+    except precision.PrecisionError as exc:
+        raise ConfigError(str(exc)) from None
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     if cfg.physics and any(name in TEST_ENVS for name in names):

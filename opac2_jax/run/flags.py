@@ -129,7 +129,15 @@ class _Flags:
     """Multi-host: 'auto' joins jax.distributed when JAX_COORDINATOR_ADDRESS/JAX_NUM_PROCESSES/JAX_PROCESS_ID
     are set or under a multi-task SLURM job; 'on' always (cluster auto-detection); 'off' never."""
     matmul_precision: str = "highest"
-    """XLA matmul precision: highest (default, reproducible fp32), high or default (TF32 on Ampere+ GPUs)."""
+    """Matmul precision of the networks (the physics stays fp32): highest (default, reproducible fp32),
+    tf32 (TF32 inputs, fp32 accumulation; NVIDIA GPUs from Ampere on), bf16 (bf16 inputs, fp32
+    accumulation, fp32 parameters and optimizer state), or XLA's hints high and default (TF32 on
+    Ampere+ GPUs, fp32 on the CPU). tf32 and bf16 are refused where the backend would not run them as
+    named: the CPU cannot run TF32 and computes bf16 matmuls in fp32."""
+    compile_cache: str = "auto"
+    """Folder of compiled programs kept between runs, or off. auto: $OPAC2_JAX_CACHE_DIR if set (empty
+    or off: none), else JAX's JAX_COMPILATION_CACHE_DIR, else $XDG_CACHE_HOME/opac2-jax/xla
+    (~/.cache/opac2-jax/xla)."""
     physics: Annotated[str, within(physics_domains_text, "(default: none; keys and their values: {domain})")] = ""
     """Env physics overrides, 'key=value,key=value' (see envs_mjx.make)."""
 

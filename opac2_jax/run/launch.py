@@ -75,13 +75,16 @@ def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
     return cleanup
 
 
-def _records(plan: RunPlan, devices: int, processes: int, device: str, precision: str) -> list[dict[str, Any]]:
-    """config.json of each task's run folder; a packed program's name their program folder."""
+def _records(plan: RunPlan, envs: list[Any], devices: int, processes: int, device: str,
+             precision: str) -> list[dict[str, Any]]:
+    """config.json of each task's run folder (with the physics engine of its env); a packed
+    program's name their program folder."""
     out = []
-    for task in plan.tasks:
+    for task, env in zip(plan.tasks, envs):
         record = rundir.config_record(dict(task.flags), dict(task.physics), task.algo_config,
                                       [m.record() for m in task.members], devices=devices, processes=processes,
-                                      device=device, matmul_precision=precision)
+                                      device=device, matmul_precision=precision,
+                                      engine=getattr(getattr(env, "engine", None), "name", None))
         if plan.packed:
             record["program"] = ".."
         out.append(record)
@@ -96,11 +99,16 @@ def _program_record(plan: RunPlan) -> dict[str, Any]:
 
 def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Path:
     """The run itself; `watchdog` learns each phase that could stall before the first chunk ends."""
-    from opac2_jax.training import cpu_pool
+    from opac2_jax.training import compile_cache, cpu_pool, precision
 
     watchdog.enter("importing JAX and joining the devices")
     cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
     import jax
+
+    try:
+        cache = compile_cache.enable(plan.compile_cache)  # before the first compile, which fixes JAX's cache
+    except compile_cache.CacheDirError as exc:
+        raise ConfigError(str(exc))
 
     from opac2_jax.training import distributed as dist
     from opac2_jax.run import build
@@ -108,9 +116,14 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Pat
     dist.initialize(plan.distributed)  # before anything touches a device
     plan = plan_lib.for_backend(plan, jax.default_backend())  # --eval-mode auto decided for the device
 
-    # TF32 matmuls (XLA's "default" on Ampere and newer GPUs) change results run to run in the last
-    # bits and compound over millions of updates; the default here is full fp32.
-    jax.config.update("jax_default_matmul_precision", plan.matmul_precision)
+    # Full fp32 outside the networks (the physics above all); the networks at --matmul-precision
+    # (build.trainer), which the backend must honour. TF32 changes results run to run in the last bits
+    # and compounds over millions of updates, so fp32 is the default.
+    jax.config.update("jax_default_matmul_precision", "highest")
+    try:
+        precision.check(plan.matmul_precision)
+    except precision.PrecisionError as exc:
+        raise ConfigError(str(exc))
     from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.run.console import Progress, episode_end_step, print_config, print_summary
     from opac2_jax.run.evaluations import Evaluations, Rollouts, in_flight, trim_point
@@ -168,8 +181,8 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Pat
         print("[opac2-jax] warning: --no-buffer-checkpoint: a resume from these checkpoints will not be exact.",
               file=sys.stderr)
 
-    records = _records(plan, devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
-                       device=str(jax.devices()[0]), precision=jax.config.jax_default_matmul_precision)
+    records = _records(plan, envs, devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
+                       device=str(jax.devices()[0]), precision=precision.resolve(plan.matmul_precision))
     primary = dist.is_primary()
     if resumed_from is None and primary:
         if plan.packed:
@@ -212,7 +225,7 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals) -> pathlib.Pat
     toy = all(t.env in TEST_ENVS for t in plan.tasks)
     if primary:
         print(f"[opac2-jax] compiling the chunk{' and the evaluation' if will_eval else ''}: this "
-              f"{'takes a few seconds' if toy else _COMPILE_TIME}", flush=True)
+              f"{'takes a few seconds' if toy else _COMPILE_TIME}; compilation cache: {cache}", flush=True)
     chunk, evaluate = compile_programs(trainer, evaluator if not lanes else programs, state, eval_keys_like, mesh,
                                        with_eval=will_eval)
     compile_s = time.time() - t_compile
