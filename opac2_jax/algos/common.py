@@ -15,6 +15,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from opac2_jax.hyperparameters import field as hparam
+
 from opac2_jax.buffer import Transition
 
 Params = Any
@@ -49,6 +51,20 @@ class TrainState:
     # None (no leaves), except in a program whose tasks differ in a static Config choice: then the
     # traced per-member flags that make it (OPAC²'s {"std_from_state": 0. or 1.}).
     switches: Any = None
+
+
+@struct.dataclass
+class EntropyHParams:
+    """Traced scalar hyperparameters of the entropy-regularised learners, OPAC² and SAC (vmappable
+    like seeds); defaults, domains and help in `opac2_jax.hyperparameters` (Table 1, Appendix B)."""
+
+    lr: float = hparam("lr")
+    alpha_lr: float = hparam("alpha_lr")
+    beta: float = hparam("beta")
+    gamma: float = hparam("gamma")
+    tau: float = hparam("tau")
+    target_entropy: float = hparam("target_entropy")
+    init_log_alpha: float = hparam("init_log_alpha")
 
 
 def as_hparams(hparams: Any) -> Any:

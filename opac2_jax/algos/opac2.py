@@ -41,12 +41,11 @@ from typing import Any, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from opac2_jax import networks as nets
 from opac2_jax.allowed_values import check_fields, option
-from opac2_jax.hyperparameters import field as hparam
 from opac2_jax.algos.common import (
+    EntropyHParams,
     TrainState,
     adam_init,
     adam_step,
@@ -143,18 +142,7 @@ class Config:
         return self.entropy != "none"
 
 
-@struct.dataclass
-class HParams:
-    """Traced scalar hyperparameters (vmappable like seeds); defaults, domains and help in
-    `opac2_jax.hyperparameters` (Table 1 and Appendix B)."""
-
-    lr: float = hparam("lr")
-    alpha_lr: float = hparam("alpha_lr")
-    beta: float = hparam("beta")
-    gamma: float = hparam("gamma")
-    tau: float = hparam("tau")
-    target_entropy: float = hparam("target_entropy")
-    init_log_alpha: float = hparam("init_log_alpha")
+HParams = EntropyHParams  # SAC's too: the same traced scalars (Table 1)
 
 
 # ---------------------------------------------------------------------- networks
@@ -414,8 +402,7 @@ def update(ts: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainStat
 
 def act(ts: TrainState, obs: jax.Array, key: jax.Array, deterministic: bool) -> jax.Array:
     """A sampled action for exploration, or tanh(mean) when `deterministic` (may be a traced bool)."""
-    mean, log_std = policy_dist(ts, ts.params["pi"], obs)
-    return squashed_gaussian_act(mean, log_std, key, deterministic)
+    return squashed_gaussian_act(*policy_dist(ts, ts.params["pi"], obs), key, deterministic)
 
 
 def q_estimate(ts: TrainState, obs: jax.Array, action: jax.Array) -> dict[str, jax.Array]:

@@ -21,28 +21,12 @@ from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from opac2_jax import networks as nets
 from opac2_jax.allowed_values import check_fields, option
-from opac2_jax.hyperparameters import field as hparam
-from opac2_jax.algos.common import (
-    TrainState,
-    adam_init,
-    adam_step,
-    as_hparams,
-    fresh_train_state,
-    init_networks,
-    learner_reward,
-    nonfinite_flag,
-    not_terminal,
-    polyak,
-    q_estimates,
-    reset_keeping_alpha,
-    squashed_gaussian_act,
-    standard_normal,
-    target_entropy,
-)
+from opac2_jax.algos.common import (EntropyHParams, TrainState, adam_init, adam_step, as_hparams, fresh_train_state,
+                                    init_networks, learner_reward, nonfinite_flag, not_terminal, polyak, q_estimates,
+                                    reset_keeping_alpha, squashed_gaussian_act, standard_normal, target_entropy)
 from opac2_jax.buffer import Transition
 
 
@@ -63,18 +47,7 @@ class Config:
         nets.activation_fn(self.activation)
 
 
-@struct.dataclass
-class HParams:
-    """Traced scalar hyperparameters (vmappable like seeds); defaults, domains and help in
-    `opac2_jax.hyperparameters` (Table 1 and Appendix B)."""
-
-    lr: float = hparam("lr")
-    alpha_lr: float = hparam("alpha_lr")
-    beta: float = hparam("beta")
-    gamma: float = hparam("gamma")
-    tau: float = hparam("tau")
-    target_entropy: float = hparam("target_entropy")
-    init_log_alpha: float = hparam("init_log_alpha")
+HParams = EntropyHParams  # OPAC²'s: the same traced scalars (Table 1)
 
 
 def _policy_net(cfg: Config, action_size: int) -> nets.GaussianPolicy:

@@ -25,19 +25,9 @@ from flax import struct
 from opac2_jax import networks as nets
 from opac2_jax.allowed_values import check_fields, option
 from opac2_jax.hyperparameters import field as hparam
-from opac2_jax.algos.common import (
-    TrainState,
-    adam_step,
-    as_hparams,
-    fresh_train_state,
-    init_networks,
-    learner_reward,
-    nonfinite_flag,
-    not_terminal,
-    polyak,
-    reset_keeping_alpha,
-    standard_normal,
-)
+from opac2_jax.algos.common import (TrainState, adam_step, as_hparams, fresh_train_state, init_networks,
+                                    learner_reward, nonfinite_flag, not_terminal, polyak, reset_keeping_alpha,
+                                    standard_normal)
 from opac2_jax.buffer import Transition
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import argparse
 
-from studies.envs.fidelity import compare_summary, dump_rows, mjx_compare
+from studies.envs.fidelity import compare_summary, keep_row, mjx_compare
 
 
 def main() -> None:
@@ -35,10 +35,8 @@ def main() -> None:
         caps = {"iterations": args.iterations, "ls_iterations": args.ls_iterations}
         r = mjx_compare(name, args.layouts, args.steps, caps, {}, ("capped", "default"))
         r["env"] = name
-        print(f"{name}: {r['default']['physics']} -> {r['capped']['physics']}: "
-              + compare_summary(r), flush=True)
-        rows.append(r)
-        dump_rows(args.out, "studies.envs.cap_check", args, rows)
+        keep_row(args.out, "studies.envs.cap_check", args, rows, r,
+                 f"{name}: {r['default']['physics']} -> {r['capped']['physics']}: " + compare_summary(r))
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ import numpy as np
 from mujoco.mjx._src import collision_driver
 
 import envs_mjx
-from studies.envs.fidelity import CSim, compare_summary, dump_rows, mjx_compare
+from studies.envs.fidelity import CSim, compare_summary, keep_row, mjx_compare
 
 _PLANE_TYPES = {int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD)}  # never culled by MJX
 
@@ -73,15 +73,14 @@ def main() -> None:
         row["c_worst_overlapping"] = max((g["max_overlapping"] for g in row["c_groups"].values()), default=0)
         row["exact_on_these_rollouts"] = k < 0 or row["c_worst_overlapping"] <= k
         print(f"{name}: cull {k}, most overlapping pairs in one group (C) {row['c_worst_overlapping']}", flush=True)
+        line = None  # the MJX comparison's line, where it runs
         if args.mjx_steps:
             # The default (culled) model against the uncut one, which also sets the rounding floor.
             row["mjx"] = mjx_compare(name, args.mjx_layouts, args.mjx_steps, {}, {"max_geom_pairs": -1},
                                      ("culled", "full"))
             r = row["mjx"]
-            print(f"  MJX: rows {r['full']['constraint_rows']} -> {r['culled']['constraint_rows']}, "
-                  + compare_summary(r), flush=True)
-        rows.append(row)
-        dump_rows(args.out, "studies.envs.cull_check", args, rows)
+            line = f"  MJX: rows {r['full']['constraint_rows']} -> {r['culled']['constraint_rows']}, " + compare_summary(r)
+        keep_row(args.out, "studies.envs.cull_check", args, rows, row, line)
 
 
 if __name__ == "__main__":

@@ -186,6 +186,15 @@ def dump_rows(path: str | None, module: str, args: argparse.Namespace, rows: lis
                 "rows": rows}, f, indent=1)
 
 
+def keep_row(path: str | None, module: str, args: argparse.Namespace, rows: list, row: dict,
+             line: str | None) -> None:
+    """Print a row's summary line (if any), add the row and write the rows so far (`dump_rows`)."""
+    if line is not None:
+        print(line, flush=True)
+    rows.append(row)
+    dump_rows(path, module, args, rows)
+
+
 def constraint_rows(mj_model: mujoco.MjModel) -> int:
     """Rows of the MJX constraint Jacobian: fixed at trace time, one slot per candidate contact."""
     from mujoco import mjx

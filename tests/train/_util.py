@@ -77,3 +77,11 @@ def assert_records_close(got: list[dict], want: list[dict], skip: tuple[str, ...
                 assert rg[key] is None, key
             else:
                 np.testing.assert_allclose(rg[key], v, rtol=rtol, atol=atol, err_msg=key)
+
+
+def stop_and_resume(args: list[str], full: pathlib.Path, part: pathlib.Path) -> None:
+    """An uninterrupted 1,000-step run into `full`, and one stopped at its 500-step checkpoint and
+    resumed to 1,000 into `part` (updates start at step 400: 100 of them before the stop)."""
+    assert run_train(*args, "--total-steps", "1000", "--out", str(full)) == 0
+    assert run_train(*args, "--total-steps", "500", "--out", str(part)) == 0
+    assert run_train("--resume", str(part), "--total-steps", "1000", "--no-progress") == 0

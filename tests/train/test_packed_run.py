@@ -8,7 +8,7 @@ import pytest
 
 from opac2_jax.report.load import load_run
 from opac2_jax.run import folder as rundir
-from tests.train._util import TOY, TOY_GROUP, assert_records_close, comparable, records, run_train
+from tests.train._util import TOY, TOY_GROUP, assert_records_close, comparable, records, run_train, stop_and_resume
 
 pytestmark = TOY_GROUP
 
@@ -40,10 +40,7 @@ def test_packed_run_writes_each_tasks_folder_as_its_own_run_would(tmp_path):
 
 def test_packed_run_resumes_exactly(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
-    args = ["--algo", "sac", *PACKED, "--num-seeds", "1"]
-    assert run_train(*args, "--total-steps", "1000", "--out", str(full)) == 0
-    assert run_train(*args, "--total-steps", "500", "--out", str(part)) == 0
-    assert run_train("--resume", str(part), "--total-steps", "1000", "--no-progress") == 0
+    stop_and_resume(["--algo", "sac", *PACKED, "--num-seeds", "1"], full, part)
     for task in ("ToyPointGoal", "ToyPointGoalWide"):
         for kind in ("metrics", "eval"):
             a, b = comparable(records(full / task, 0, kind)), comparable(records(part / task, 0, kind))

@@ -14,7 +14,7 @@ import time
 import jax
 import numpy as np
 
-from tests.train._util import TOY, TOY_GROUP, comparable, records, run_train
+from tests.train._util import TOY, TOY_GROUP, comparable, records, run_train, stop_and_resume
 
 pytestmark = TOY_GROUP
 
@@ -30,11 +30,7 @@ def _final_params(run_dir: pathlib.Path):
 
 def test_resume_is_exact(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
-    args = ["--algo", "sac", *TOY, "--num-seeds", "2"]
-    # Stopped at a checkpoint 100 updates in (updates start at step 400), resumed for 500 more steps.
-    assert run_train(*args, "--total-steps", "1000", "--out", str(full)) == 0
-    assert run_train(*args, "--total-steps", "500", "--out", str(part)) == 0
-    assert run_train("--resume", str(part), "--total-steps", "1000", "--no-progress") == 0
+    stop_and_resume(["--algo", "sac", *TOY, "--num-seeds", "2"], full, part)
     for k in range(2):
         for kind in ("metrics", "eval"):
             a, b = comparable(records(full, k, kind)), comparable(records(part, k, kind))
