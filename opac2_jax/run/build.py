@@ -61,11 +61,14 @@ def init_inputs(seeds: Sequence[int], hparams: list[Any]) -> tuple[jax.Array, An
 
 
 def trainer(plan: RunPlan, envs: Sequence[Env], **loop_overrides: Any) -> Trainer:
-    """The device loop of the plan: one task, or several tasks' blocks of members in one program."""
+    """The device loop of the plan: one task, or several tasks' blocks of members in one program; its
+    networks at the plan's --matmul-precision."""
     import dataclasses
 
+    from opac2_jax.training import precision
+
     spec = dataclasses.replace(plan.loop, **loop_overrides) if loop_overrides else plan.loop
-    algo = algos.get(plan.algo)
+    algo = precision.learner_at(algos.get(plan.algo), plan.matmul_precision)
     if not plan.packed:
         return Trainer(envs[0], algo, plan.tasks[0].algo_config, spec)
     blocks = [TaskBlock(env, len(t.members), t.algo_config, t.env) for env, t in zip(envs, plan.tasks)]

@@ -8,6 +8,7 @@ from typing import Any
 
 from opac2_jax import allowed_values as domains
 from opac2_jax.run.flags import HPARAM_FLAGS, TEST_ENVS, ConfigError, TrainConfig, flag, hparam_domain_text
+from opac2_jax.training import precision
 
 
 def task_names(cfg: TrainConfig) -> tuple[str, ...]:
@@ -38,8 +39,12 @@ def check_flags(cfg: TrainConfig) -> None:
         raise ConfigError(f"--buffer-size {cfg.buffer_size} is smaller than --num-envs {cfg.num_envs}")
     if cfg.distributed not in ("auto", "on", "off"):
         raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
-    if cfg.matmul_precision not in ("highest", "high", "default"):
-        raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
+    if cfg.eval_mode not in ("auto", "lanes", "separate"):
+        raise ConfigError(f"--eval-mode must be auto, lanes or separate, got {cfg.eval_mode!r}")
+    try:
+        precision.resolve(cfg.matmul_precision)
+    except precision.PrecisionError as exc:
+        raise ConfigError(str(exc)) from None
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     names = task_names(cfg)

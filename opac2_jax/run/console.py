@@ -37,6 +37,8 @@ def config_rows(record: dict[str, Any], run_dir: pathlib.Path) -> list[tuple[str
         values = sorted({m["hparams"][k] for m in record["members"]}, key=lambda x: (x is None, x or 0.0))
         rows.append((f"hparam.{k}", ", ".join(_hparam_text(x) for x in values)))
     rows.append(("device", record["device"]))
+    if record.get("engine"):
+        rows.append(("engine", record["engine"]))
     return rows
 
 
@@ -125,10 +127,12 @@ class Progress:
         at, ev = self._eval
         return f"  eval @ {at:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}"
 
-    def log_eval(self, step: int, ev: dict[str, np.ndarray]) -> None:
+    def log_eval(self, step: int, ev: dict[str, np.ndarray], finished: int | None = None) -> None:
+        """The evaluation of the members at `step`, whose episodes ended by step `finished`."""
         self._eval = (step, {k: np.asarray(ev[k], dtype=float) for k in ("eval/reward", "eval/cost")})
+        played = f"  (episodes played by step {finished:,})" if finished is not None and finished != step else ""
         self._print(f"eval {step:>9,}  reward {_ms(ev['eval/reward'])}  cost {_ms(ev['eval/cost'])}  "
-                    f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}")
+                    f"det reward {_ms(ev['eval_det/reward'])}  Q error {_ms(ev['diag/q_error'])}{played}")
 
     def close(self) -> None:
         if self._bar is not None:

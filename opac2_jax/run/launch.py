@@ -94,13 +94,16 @@ def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
     return cleanup
 
 
-def _records(plan: RunPlan, devices: int, processes: int, device: str, precision: str) -> list[dict[str, Any]]:
-    """config.json of each task's run folder; a packed program's name their program folder."""
+def _records(plan: RunPlan, envs: list[Any], devices: int, processes: int, device: str,
+             precision: str) -> list[dict[str, Any]]:
+    """config.json of each task's run folder (with the physics engine of its env); a packed
+    program's name their program folder."""
     out = []
-    for task in plan.tasks:
+    for task, env in zip(plan.tasks, envs):
         record = rundir.config_record(dict(task.flags), dict(task.physics), task.algo_config,
                                       [m.record() for m in task.members], devices=devices, processes=processes,
-                                      device=device, matmul_precision=precision)
+                                      device=device, matmul_precision=precision,
+                                      engine=getattr(getattr(env, "engine", None), "name", None))
         if plan.packed:
             record["program"] = ".."
         out.append(record)
@@ -116,22 +119,35 @@ def _program_record(plan: RunPlan) -> dict[str, Any]:
 def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflight.Claim) -> pathlib.Path:
     """The run itself, in the checked and locked folders of `claim`; `watchdog` learns each phase
     that could stall before the first chunk ends."""
-    from opac2_jax.training import cpu_pool
+    from opac2_jax.training import compile_cache, cpu_pool, precision
 
     watchdog.enter("importing JAX and joining the devices")
     cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
     import jax
 
+    try:
+        cache = compile_cache.enable(plan.compile_cache)  # before the first compile, which fixes JAX's cache
+    except compile_cache.CacheDirError as exc:
+        raise ConfigError(str(exc))
+
     from opac2_jax.training import distributed as dist
     from opac2_jax.run import build
 
     dist.initialize(plan.distributed)  # before anything touches a device
+    plan = plan_lib.for_backend(plan, jax.default_backend())  # --eval-mode auto decided for the device
 
-    # TF32 matmuls (XLA's "default" on Ampere and newer GPUs) change results run to run in the last
-    # bits and compound over millions of updates; the default here is full fp32.
-    jax.config.update("jax_default_matmul_precision", plan.matmul_precision)
+    # Full fp32 outside the networks (the physics above all); the networks at --matmul-precision
+    # (build.trainer), which the backend must honour. TF32 changes results run to run in the last bits
+    # and compounds over millions of updates, so fp32 is the default.
+    jax.config.update("jax_default_matmul_precision", "highest")
+    try:
+        precision.check(plan.matmul_precision)
+    except precision.PrecisionError as exc:
+        raise ConfigError(str(exc))
     from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
     from opac2_jax.run.console import Progress, episode_end_step, print_config, print_summary
+    from opac2_jax.run.evaluations import Evaluations, Rollouts, in_flight, trim_point
+    from opac2_jax.training.eval_lanes import Programs
     from opac2_jax.training.loop import DIVERGENCE_REASONS, summarize
 
     watchdog.enter("building the env")
@@ -154,7 +170,8 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
     iters = plan.loop.chunk_iterations
     trainer = build.trainer(plan, envs)
     algo = trainer.algo
-    evaluator = build.evaluator(plan, trainer)
+    lanes = plan.evaluation.lanes  # the evaluation episodes stepped inside the iterations
+    evaluator = None if lanes or not plan.evaluation.every else build.evaluator(plan, trainer)
 
     t0 = time.time()
     from opac2_jax.training.sharding import init_state, make_mesh
@@ -168,6 +185,7 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
     ckpt = plan.checkpoints
     checkpointer = Checkpointer(run_dir, ckpt.keep, ckpt.buffers) if ckpt.every else None
     resumed_from = None
+    meta: dict = {}
     if plan.resume:
         watchdog.enter("restoring the checkpoint")
         try:
@@ -183,8 +201,8 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
         print("[opac2-jax] warning: --no-buffer-checkpoint: a resume from these checkpoints will not be exact.",
               file=sys.stderr)
 
-    records = _records(plan, devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
-                       device=str(jax.devices()[0]), precision=jax.config.jax_default_matmul_precision)
+    records = _records(plan, envs, devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
+                       device=str(jax.devices()[0]), precision=precision.resolve(plan.matmul_precision))
     primary = dist.is_primary()
     if resumed_from is None and primary:
         if plan.packed:
@@ -212,19 +230,24 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
         for note in (plan.notes if resumed_from is None else plan.notes_at(step)):
             print(f"[opac2-jax] {note}", flush=True)
     next_eval = _next_multiple(step, every_eval)
-    will_eval = bool(every_eval) and step < end_step  # every run ends with an evaluation
-    if resumed_from is not None and every_eval and resumed_from % every_eval:
-        writer.trim_eval(resumed_from - 1)  # the final evaluation of the stopped run, off the schedule of an uninterrupted one
+    # Every run ends with an evaluation; a checkpoint may hold evaluations still in flight.
+    will_eval = bool(every_eval) and (step < end_step or (lanes and bool(in_flight(state))))
+    if resumed_from is not None and every_eval:
+        if lanes:  # the records of the evaluations in flight are written again when they finish
+            writer.trim_eval(trim_point(resumed_from, in_flight(state), not meta.get("eval_slots", True), every_eval))
+        elif resumed_from % every_eval:
+            writer.trim_eval(resumed_from - 1)  # the final evaluation of the stopped run, off the schedule of an uninterrupted one
 
     t_compile = time.time()
-    eval_key = jax.random.PRNGKey(plan.seed + 1_000_003)
-    eval_keys_like = np.asarray(jax.random.split(eval_key, len(members)))
+    eval_keys_like = np.asarray(jax.random.split(jax.random.PRNGKey(0), len(members)))
+    programs = Programs(trainer.lanes, state, mesh) if will_eval and lanes else None
     watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
     toy = all(t.env in TEST_ENVS for t in plan.tasks)
     if primary:
         print(f"[opac2-jax] compiling the chunk{' and the evaluation' if will_eval else ''}: this "
-              f"{'takes a few seconds' if toy else _COMPILE_TIME}", flush=True)
-    chunk, evaluate = compile_programs(trainer, evaluator, state, eval_keys_like, mesh, with_eval=will_eval)
+              f"{'takes a few seconds' if toy else _COMPILE_TIME}; compilation cache: {cache}", flush=True)
+    chunk, evaluate = compile_programs(trainer, evaluator if not lanes else programs, state, eval_keys_like, mesh,
+                                       with_eval=will_eval)
     compile_s = time.time() - t_compile
     print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
           f"({iters} iterations × {num_envs} envs × {len(members)} members)", flush=True)
@@ -233,9 +256,11 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
                      resume_hint=f"resume with: python train.py --resume {run_dir}")
     next_ckpt = _next_multiple(step, ckpt.every)
     train_s = 0.0
-    eval_s = 0.0
     progress = Progress(end_step, step, enabled=plan.progress and primary, quiet=not primary)
-    final_eval: list[dict] | None = None
+    evals: Evaluations | Rollouts | None = None
+    if will_eval:
+        shared = (plan.seed, len(members), owned, writer, progress, t0)
+        evals = Evaluations(programs, *shared) if lanes else Rollouts(evaluate, *shared)
     reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
     stop = False
     sizer = CallSizer(iters)
@@ -255,6 +280,8 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
                 rows.append({k: v[:count] for k, v in per_iter.items()})
                 step += count * num_envs
                 progress.advance(step)
+                if evals:  # those whose episodes ended in this call
+                    state = evals.collect(state, step)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # nan-means of metrics with no finite value
                 window_rows = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
@@ -270,16 +297,11 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
             writer.write("train", step, dist.rows(metrics, owned))
             progress.update(step, metrics, episode_end_step(window_rows["episodes"], step, num_envs))
             stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
-            if every_eval and (step >= next_eval or (step >= end_step and not stop)):
-                te = time.time()
-                eval_keys = np.asarray(jax.random.split(jax.random.fold_in(eval_key, step), len(members)))
-                ev = dist.gather(evaluate(state.members.train, state.members.val_buffer, eval_keys))
-                ev["time"] = np.full(len(members), time.time() - t0)
-                eval_s += time.time() - te
-                final_eval = dist.rows(ev, range(len(members)))
-                writer.write("eval", step, dist.rows(ev, owned))
-                progress.log_eval(step, ev)
+            if evals and step >= next_eval:  # with lanes, its episodes are played by the next iterations
+                state = evals.start(state, step)
                 next_eval = _next_multiple(step, every_eval)
+            if evals and not lanes and step >= end_step and not stop:
+                state = evals.finish(state, step)
             newly = [k for k in np.flatnonzero(diverged > 0) if k not in reported]
             for k in newly:
                 reported.add(k)
@@ -298,11 +320,15 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
                 raise FloatingPointError(
                     f"member(s) {newly} diverged; checkpoint written at step {step}. Rerun with "
                     f"--resume {run_dir} --drop-diverged to continue with the healthy members")
+        if evals and lanes and not stop:  # after the last checkpoint, which holds the evaluations in flight
+            state = evals.finish(state, step)
     finally:
         failing = sys.exc_info()[1]  # a failed write on its way out is the one to report, not timing.json's
         progress.close()
         writer.close()
-        timing = {"compile_s": compile_s, "train_s": train_s, "eval_s": eval_s, "steps": step,
+        timing = {"compile_s": compile_s, "train_s": train_s, "eval_s": evals.seconds if evals else 0.0,
+                  "eval_mode": plan.evaluation.mode,
+                  "eval_drain_steps": evals.drain_steps if isinstance(evals, Evaluations) else 0, "steps": step,
                   "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
                   "device": str(jax.devices()[0]), "members": len(members)}  # of the whole program
         try:
@@ -317,6 +343,7 @@ def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflig
         print(f"[opac2-jax] stopped at step {step}. Resume with: python train.py --resume {run_dir}", flush=True)
     elif primary:
         for task in plan.tasks:
+            final_eval = evals.final if evals else None
             rows_ = None if final_eval is None else [final_eval[m.index] for m in task.members]
             print_summary([m.record() for m in task.members], rows_, task.run_dir, compile_s, train_s, step)
     return run_dir
@@ -348,22 +375,30 @@ def _next_multiple(step: int, every: int) -> int:
     return (step // every + 1) * every if every else math.inf
 
 
-def compile_programs(trainer: Any, evaluator: Any, state: Any, eval_keys: np.ndarray, mesh: Any, with_eval: bool):
-    """Compile the training chunk and the evaluation side by side, before the first chunk runs.
+def compile_programs(trainer: Any, evaluation: Any, state: Any, eval_keys: np.ndarray, mesh: Any, with_eval: bool):
+    """Compile the training chunk and the evaluation programs side by side, before the first chunk runs.
 
-    XLA compiles outside the GIL, so two threads overlap the two compiles (on the GPU runs of
+    XLA compiles outside the GIL, so threads overlap the compiles (on the GPU runs of
     results/README.md the evaluation alone took over a minute to compile, inside the first eval).
-    The two are traced and lowered first, one after the other: tracing holds the GIL anyway, and
-    two traces interleaved by threads lower to programs that differ from run to run in how shared
+    They are traced and lowered first, one after the other: tracing holds the GIL anyway, and
+    traces interleaved by threads lower to programs that differ from run to run in how shared
     sub-functions are laid out, so the compilation cache would miss them.
-    Returns (chunk, evaluate); evaluate is None when evaluation is off."""
+    `evaluation` is an `Evaluator`/`PackedEvaluator` or the lanes' `eval_lanes.Programs`, which
+    get their compiled start, collect and drain. Returns (chunk, evaluate); evaluate is the
+    compiled evaluator (None for lanes, or when evaluation is off)."""
     from concurrent.futures import ThreadPoolExecutor
 
+    from opac2_jax.training.eval_lanes import Programs
     from opac2_jax.training.sharding import iterations_program
 
-    lowered = [iterations_program(trainer, state, mesh).lower(state, np.int32(0))]
-    if with_eval:
-        lowered.append(evaluator.evaluate.lower(state.members.train, state.members.val_buffer, eval_keys))
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        compiled = [pool.submit(program.compile) for program in lowered]
-        return compiled[0].result(), (compiled[1].result() if with_eval else None)
+    lowered = {"chunk": iterations_program(trainer, state, mesh).lower(state, np.int32(0))}
+    if with_eval and isinstance(evaluation, Programs):
+        lowered.update(evaluation.lowered(state, eval_keys))
+    elif with_eval:
+        lowered["evaluate"] = evaluation.evaluate.lower(state.members.train, state.members.val_buffer, eval_keys)
+    with ThreadPoolExecutor(max_workers=len(lowered)) as pool:
+        futures = {name: pool.submit(program.compile) for name, program in lowered.items()}
+        compiled = {name: future.result() for name, future in futures.items()}
+    if with_eval and isinstance(evaluation, Programs):
+        evaluation.use(compiled)
+    return compiled["chunk"], compiled.get("evaluate")

@@ -15,6 +15,8 @@ A save that fails (a full disk, a read-only or vanished folder) raises `WriteFai
 removed, the earlier steps untouched; orbax's own reports of it (the ERROR logs of its writer
 threads, the callbacks of writes still in flight into a closed event loop) are held back, since
 the one line of WriteFailed says it all (OPAC2_JAX_DEBUG=1 lets them through).
+A checkpoint written before the loop state held evaluation slots restores with idle slots
+(`eval_lanes.strip`/`refill`); its meta then says `"eval_slots": false`.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ import orbax.checkpoint as ocp
 
 from opac2_jax.run import folder as rundir
 from opac2_jax.run.write_failure import WriteFailed, debug
+from opac2_jax.training import eval_lanes
 from opac2_jax.training.loop import LoopState
 
 
@@ -242,11 +245,16 @@ class Checkpointer:
         if step is None:
             raise CheckpointError(f"no checkpoint found in {self.directory}")
         _check_sizes(self._step_dir(step))
-        core_t, buffers_t = _split(template)
         try:
             meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         except Exception as exc:  # orbax raises many types for corrupt data
             raise CheckpointError(f"checkpoint {step} in {self.directory} is unreadable: {_first_line(exc)}") from exc
+        full = template
+        legacy = template.eval_clock is not None and meta.get("signature") == _signature(
+            _split(eval_lanes.strip(template))[0])
+        if legacy:  # written before the state held evaluation slots
+            template = eval_lanes.strip(template)
+        core_t, buffers_t = _split(template)
         if meta.get("signature") != _signature(core_t):
             raise CheckpointError(f"checkpoint {step} in {self.directory} belongs to a different configuration "
                                   "(array shapes differ)")
@@ -260,7 +268,8 @@ class Checkpointer:
         core = _from_items(core_t, restored["state"])
         buffers = _from_items(buffers_t, restored["buffers"]) if meta.get("buffers") else buffers_t
         members = core.members.replace(buffer=buffers["buffer"], val_buffer=buffers["val_buffer"])
-        return core.replace(members=members), meta
+        state = core.replace(members=members)
+        return (eval_lanes.refill(state, full), {**meta, "eval_slots": False}) if legacy else (state, meta)
 
     def close(self) -> None:
         try:

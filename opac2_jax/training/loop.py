@@ -35,6 +35,7 @@ from opac2_jax import buffer as buffer_lib
 from opac2_jax import networks
 from opac2_jax.algos import Algorithm
 from opac2_jax.algos.common import reset_keeping_alpha
+from opac2_jax.training import eval_lanes
 
 
 @struct.dataclass
@@ -54,6 +55,9 @@ class MemberState:
     # Divergence guard: 0 while healthy, else why the member was frozen (see DIVERGENCE_REASONS) and when.
     diverged: jax.Array
     diverged_step: jax.Array
+    # eval_lanes.Slots of the evaluations in flight (a tuple, one per task block, when several tasks
+    # are packed); None without evaluation lanes, so such a state has the leaves it always had.
+    evals: Any = None
 
 
 DIVERGENCE_REASONS = {1: "a loss or parameter became non-finite", 2: "the env state (observation) became non-finite",
@@ -68,6 +72,7 @@ class LoopState:
     members: MemberState
     step: jax.Array  # env steps per member so far
     iteration: jax.Array
+    eval_clock: Any = None  # eval_lanes.Clock of the evaluation slots (None without lanes)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +89,9 @@ class LoopSpec:
     update_after: int
     chunk_iterations: int
     reset_every: int = 0
+    eval_slots: int = 0  # evaluations in flight at once, stepped inside the iterations (0: no lanes)
+    eval_episodes: int = 1  # per member and mode (stochastic and mean action), of the lanes
+    q_error_horizon: int = 500
 
 
 def _nan_like_output(fn: Callable, *args) -> Any:
@@ -124,7 +132,8 @@ def _concat(trees: Sequence[Any]) -> Any:
 
 
 class Trainer:
-    """Builds the jitted programs of one run: init, chunk and evaluation.
+    """Builds the jitted programs of one run: init and the iterations (with their evaluation lanes
+    when `spec.eval_slots` > 0; `lanes` then drives them between calls).
 
     `envs` is one env (every member trains on it) or a sequence of `TaskBlock`s (members
     `[offset_j, offset_j + num_members_j)` train on task j). Tasks must share the action size and
@@ -153,6 +162,10 @@ class Trainer:
             bounds.append(bounds[-1] + b.num_members)
         self.member_slices = tuple(zip(bounds[:-1], bounds[1:]))  # [start, stop) of each block
         self.env, self.venv = self.blocks[0].env, self.venvs[0]
+        self.lanes = (eval_lanes.BlockLanes([eval_lanes.Lanes(b.env, algo, spec.eval_slots, spec.eval_episodes,
+                                                              spec.q_error_horizon, spec.batch_size, self.obs_width)
+                                             for b in self.blocks], self.member_slices)
+                      if spec.eval_slots > 0 else None)
         self.init = jax.jit(self._init)
         self.iterations = jax.jit(self._iterations, donate_argnums=0)
 
@@ -193,7 +206,12 @@ class Trainer:
             parts = [jax.vmap(lambda k, hp, j=j: self._init_member(j, k, hp))(keys[s:e], _rows(hparams, s, e))
                      for j, (s, e) in enumerate(self.member_slices)]
             members = _concat([p.replace(env=None) for p in parts]).replace(env=tuple(p.env for p in parts))
-        return LoopState(members=members, step=jnp.zeros((), jnp.int32), iteration=jnp.zeros((), jnp.int32))
+        clock = None
+        if self.lanes is not None:
+            members = members.replace(evals=self.lanes.init(members.train, members.val_buffer))
+            clock = self.lanes.init_clock()
+        return LoopState(members=members, step=jnp.zeros((), jnp.int32), iteration=jnp.zeros((), jnp.int32),
+                         eval_clock=clock)
 
     # ------------------------------------------------------------------ the envs of all blocks
     def view(self, env: State | tuple[State, ...]) -> EnvView:
@@ -211,21 +229,31 @@ class Trainer:
             overflow=cat(lambda st: st.metrics.get("physics_overflow", jnp.zeros_like(st.reward)))
             if has_overflow else None)
 
-    def _step_envs(self, env: State | tuple[State, ...], actions: jax.Array,
-                   reset_keys: jax.Array) -> tuple[State | tuple[State, ...], jax.Array]:
-        """Each block's batched env steps its members' envs in one call."""
-        def step(venv: VectorEnv, states: State, acts: jax.Array, keys: jax.Array) -> tuple[State, jax.Array]:
+    def _step_envs(self, env: State | tuple[State, ...], actions: jax.Array, reset_keys: jax.Array,
+                   evals: Any = None, clock: Any = None) -> tuple[State | tuple[State, ...], jax.Array, Any]:
+        """Each block's batched env steps its members' envs in one call, with that block's
+        evaluation lanes (when there are any) in the same call; returns the envs, the reset keys
+        and the evaluation slots."""
+        def step(j: int, states: State, acts: jax.Array, keys: jax.Array, slots: Any) -> tuple[State, jax.Array, Any]:
             num_members = acts.shape[0]
             flat = lambda x: x.reshape((num_members * self.spec.num_envs,) + x.shape[2:])  # noqa: E731
             unflat = lambda x: x.reshape((num_members, self.spec.num_envs) + x.shape[1:])  # noqa: E731
-            states, keys = venv.step(jax.tree.map(flat, states), flat(acts), flat(keys))
-            return jax.tree.map(unflat, states), unflat(keys)
+            venv = self.venvs[j]
+            if self.lanes is None:
+                states, keys = venv.step(jax.tree.map(flat, states), flat(acts), flat(keys))
+            else:
+                inner = venv.inner(jax.tree.map(flat, states))
+                stepped, slots = self.lanes.blocks[j].step_along(inner, flat(acts), slots, clock)
+                states, keys = venv.auto_reset(stepped, flat(keys))
+            return jax.tree.map(unflat, states), unflat(keys), slots
 
         if not self.packed:
-            return step(self.venv, env, actions, reset_keys)
-        out = [step(venv, st, actions[s:e], reset_keys[s:e])
-               for venv, st, (s, e) in zip(self.venvs, env, self.member_slices)]
-        return tuple(o[0] for o in out), jnp.concatenate([o[1] for o in out])
+            return step(0, env, actions, reset_keys, evals)
+        slots = evals if evals is not None else (None,) * len(self.blocks)
+        out = [step(j, st, actions[s:e], reset_keys[s:e], sl)
+               for j, (st, (s, e), sl) in enumerate(zip(env, self.member_slices, slots))]
+        return (tuple(o[0] for o in out), jnp.concatenate([o[1] for o in out]),
+                None if evals is None else tuple(o[2] for o in out))
 
     # ------------------------------------------------------------------ one iteration
     def _act(self, members: MemberState, keys: jax.Array, explore: jax.Array) -> jax.Array:
@@ -240,8 +268,8 @@ class Trainer:
 
         return jax.lax.cond(explore, uniform, policy, None)
 
-    def _env_step(self, members: MemberState, actions: jax.Array) -> tuple[MemberState, dict]:
-        states, reset_keys = self._step_envs(members.env, actions, members.reset_keys)
+    def _env_step(self, members: MemberState, actions: jax.Array, clock: Any = None) -> tuple[MemberState, dict]:
+        states, reset_keys, evals = self._step_envs(members.env, actions, members.reset_keys, members.evals, clock)
         view = self.view(states)
         ended = jnp.logical_or(view.done > 0, view.truncated > 0)
         goal = view.goal_met.astype(jnp.float32)
@@ -258,7 +286,7 @@ class Trainer:
             "length": (endf * length).sum(-1),
         }
         keep = 1.0 - endf
-        new = members.replace(env=states, reset_keys=reset_keys, ep_incentive=inc * keep, ep_cost=cost * keep,
+        new = members.replace(env=states, reset_keys=reset_keys, evals=evals, ep_incentive=inc * keep, ep_cost=cost * keep,
                               ep_goals=goals * keep, ep_length=length * keep)
         return new, episode
 
@@ -366,7 +394,8 @@ class Trainer:
             actions = self._act(members, split[:, 1], explore)
         obs = self.view(members.env).obs
         with jax.named_scope("env_step"):
-            members, episode = self._env_step(members, actions)
+            members, episode = self._env_step(members, actions, state.eval_clock)
+        clock = None if self.lanes is None else self.lanes.advance(state.eval_clock)
         to_val = (state.iteration % max(spec.val_every, 1) == 0) if spec.val_every > 0 else jnp.array(False)
         with jax.named_scope("store"):
             members = self._store(members, obs, actions, to_val)
@@ -377,7 +406,8 @@ class Trainer:
         members = self._reset_networks(members, split[:, 3], state.step, step)
         with jax.named_scope("guard_env"):
             members = self._guard_env(members, step)
-        return LoopState(members=members, step=step, iteration=state.iteration + 1), {**metrics, **episode}
+        return (LoopState(members=members, step=step, iteration=state.iteration + 1, eval_clock=clock),
+                {**metrics, **episode})
 
     def chunk(self, state: LoopState, count: int | None = None) -> tuple[LoopState, dict]:
         """Run `count` iterations (default `chunk_iterations`) of the one loop program train.py runs,
