@@ -167,7 +167,7 @@ class Trainer:
                                              for b in self.blocks], self.member_slices)
                       if spec.eval_slots > 0 else None)
         self.init = jax.jit(self._init)
-        self.iterations = jax.jit(self._iterations, donate_argnums=0)
+        self.iterations = self.program()
 
     # ------------------------------------------------------------------ init
     def fresh_train(self, block: int, key: jax.Array, hparams: Any) -> Any:
@@ -415,6 +415,12 @@ class Trainer:
         count = self.spec.chunk_iterations if count is None else count
         state, rows = self.iterations(state, np.int32(count))
         return state, summarize(jax.tree.map(lambda r: r[:count], rows))
+
+    def program(self, out_shardings: Any = None) -> Callable[..., tuple[LoopState, dict]]:
+        """`iterations`, jitted with the state donated; `out_shardings` pins where the returned state
+        lives (`training.sharding` keeps it on the members' mesh)."""
+        placed = {} if out_shardings is None else {"out_shardings": out_shardings}
+        return jax.jit(self._iterations, donate_argnums=0, **placed)
 
     def _iterations(self, state: LoopState, count: jax.Array) -> tuple[LoopState, dict]:
         """Run the first `count` (traced, at most `chunk_iterations`) iterations; return their per-iteration

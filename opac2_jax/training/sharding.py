@@ -82,4 +82,4 @@ def iterations_program(trainer: Any, state: Any, mesh: Mesh | None) -> Any:
     actuator state) replicated, and the compiled program then refuses its own output as input."""
     if mesh is None:
         return trainer.iterations
-    return jax.jit(trainer._iterations, donate_argnums=0, out_shardings=(state_shardings(state, mesh), None))
+    return trainer.program(out_shardings=(state_shardings(state, mesh), None))
