@@ -6,7 +6,7 @@ pytree, so `reset` and `step` jit, vmap and shard like any other pure function.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -58,8 +58,35 @@ class Env:
         raise NotImplementedError
 
 
+def ended(state: Any) -> jax.Array:
+    """Where an episode ended on the step that made `state`: termination or the time limit."""
+    return jnp.logical_or(state.done > 0, state.truncated > 0)
+
+
+def select(mask: jax.Array, new: Any, old: Any) -> Any:
+    """Per-env choice between two pytrees whose leaves lead with `mask`'s shape (`()` for one env)."""
+    def pick(n, o):
+        return jnp.where(jnp.reshape(mask, mask.shape + (1,) * (jnp.ndim(o) - mask.ndim)), n, o)
+    return jax.tree.map(pick, new, old)
+
+
+def reset_ended(mask: jax.Array, state: Any, reset: Callable[[jax.Array], Any], keys: jax.Array,
+                fields: Sequence[str]) -> Any:
+    """The auto-reset of envs_mjx: `state` with `fields` taken from `reset(keys)` where `mask` is set.
+
+    `state` is any dataclass with `replace` (an envs_mjx `State`, a Playground `State`), one env's
+    (`mask` of shape `()`) or a batch's (`mask` of shape `(B,)`, `reset` batched). The reset is
+    computed only when some env ended: a `lax.cond`, which under `vmap` becomes a select and always
+    computes it. `AutoReset`, `envs_mjx.vector.VectorEnv` (and through it the Gymnasium adapter) and
+    `envs_mjx.playground.FreshLayoutReset` all reset this way; each keeps its own reset keys."""
+    def fresh(s):
+        new = reset(keys)
+        return s.replace(**{f: select(mask, getattr(new, f), getattr(s, f)) for f in fields})
+    return jax.lax.cond(jnp.any(mask), fresh, lambda s: s, state)
+
+
 class AutoReset(Env):
-    """Resets ended episodes in place, inside jit.
+    """One env that resets its ended episodes in place, inside jit (vmap it for a batch).
 
     The returned state carries the new episode's first observation in `obs`, and the ended
     episode's real last observation in `info["final_obs"]` (equal to `obs` when nothing ended), so
@@ -97,17 +124,9 @@ class AutoReset(Env):
         reset_key = state.info["reset_key"]
         inner = state.replace(info={k: v for k, v in state.info.items() if k not in ("final_obs", "reset_key")})
         stepped = self.env.step(inner, action)
-        ended = jnp.logical_or(stepped.done > 0, stepped.truncated > 0)
         key, next_key = jax.random.split(reset_key)
-        fresh = self.env.reset(key)
-
-        def pick(new, old):
-            cond = jnp.reshape(ended, ended.shape + (1,) * (jnp.ndim(old) - jnp.ndim(ended)))
-            return jnp.where(cond, new, old)
-
-        data = jax.tree.map(pick, fresh.data, stepped.data)
-        obs = pick(fresh.obs, stepped.obs)
-        info = jax.tree.map(pick, fresh.info, stepped.info)
+        merged = reset_ended(ended(stepped), stepped, self.env.reset, key, ("data", "obs", "info"))
+        info = dict(merged.info)
         info["final_obs"] = stepped.obs
         info["reset_key"] = next_key
-        return stepped.replace(data=data, obs=obs, info=info)
+        return merged.replace(info=info)

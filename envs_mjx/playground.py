@@ -27,7 +27,7 @@ from brax.envs.wrappers import training as brax_training
 from mujoco import mjx
 from mujoco_playground import MjxEnv, State, render_array, wrapper
 
-from envs_mjx.env import Env
+from envs_mjx.env import Env, reset_ended
 from envs_mjx.env import State as EnvState
 
 
@@ -124,7 +124,8 @@ class FreshLayoutReset(wrapper.Wrapper):
 
     Only `data` and `obs` are replaced, so what the wrappers below keep in `info` (Brax's step count,
     `truncation`, the episode metrics) describes the step that ended the episode. The resets are
-    computed only on steps where some env of the batch ended (`lax.cond`)."""
+    computed only on steps where some env of the batch ended (`envs_mjx.env.reset_ended`, the
+    vector env's auto-reset)."""
 
     def __init__(self, env: Any, batched_reset: Callable[[jax.Array], State]):
         super().__init__(env)
@@ -141,15 +142,7 @@ class FreshLayoutReset(wrapper.Wrapper):
             state.info.update(steps=jnp.where(state.done, jnp.zeros_like(state.info["steps"]), state.info["steps"]))
         state = self.env.step(state.replace(done=jnp.zeros_like(state.done)), action)
         keys = jax.vmap(jax.random.split)(state.info[_RESET_KEY])
-
-        def fresh(s: State) -> State:
-            new = self._batched_reset(keys[:, 1])
-
-            def pick(n, o):
-                return jnp.where(jnp.reshape(s.done > 0, s.done.shape + (1,) * (o.ndim - 1)), n, o)
-            return s.replace(data=jax.tree.map(pick, new.data, s.data), obs=pick(new.obs, s.obs))
-
-        state = jax.lax.cond(jnp.any(state.done > 0), fresh, lambda s: s, state)
+        state = reset_ended(state.done > 0, state, self._batched_reset, keys[:, 1], ("data", "obs"))
         state.info[_RESET_KEY] = keys[:, 0]
         return state
 

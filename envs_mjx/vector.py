@@ -3,6 +3,15 @@
 Resetting costs a layout sample and a forward pass. A where-based auto-reset computes it on every
 step for every env; here a single `lax.cond` on "did any env of the batch end" skips it on the
 999 steps out of 1000 where nothing ends (all episodes have the same length and start together).
+The reset itself is `envs_mjx.env.reset_ended`, the one auto-reset of envs_mjx.
+
+Three auto-reset modes, Gymnasium's (`gymnasium.vector.AutoresetMode`), all inside the jitted step:
+- `"same_step"` (the default, the trainer's): the step that ends an episode returns the next
+  episode's first state; `info["final_obs"]` is the ended episode's real last observation.
+- `"next_step"`: the step that ends an episode returns its last state (`done` or `truncated` set);
+  the next step ignores that env's action and returns a fresh episode's first state (reward, cost,
+  `done` and `truncated` 0), as Gymnasium's own vector envs do by default.
+- `"disabled"`: no reset in `step`; `reset_envs` restarts the envs of a mask.
 """
 
 from __future__ import annotations
@@ -10,22 +19,22 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from envs_mjx.env import Env, State
+from envs_mjx.env import Env, State, ended, reset_ended
 
-
-def _select(mask: jax.Array, new, old):
-    """Per-env choice between two batched pytrees."""
-    def pick(n, o):
-        return jnp.where(jnp.reshape(mask, mask.shape + (1,) * (n.ndim - 1)), n, o)
-    return jax.tree.map(pick, new, old)
+SAME_STEP, NEXT_STEP, DISABLED = "same_step", "next_step", "disabled"
+AUTORESET_MODES = (SAME_STEP, NEXT_STEP, DISABLED)
+_ALL_FIELDS = ("data", "obs", "reward", "cost", "done", "truncated", "info", "metrics")
 
 
 class VectorEnv:
-    """`num_envs` copies of an env; `step` auto-resets ended episodes and keeps their last obs."""
+    """`num_envs` copies of an env; `step` auto-resets ended episodes (see the module docstring)."""
 
-    def __init__(self, env: Env, num_envs: int):
+    def __init__(self, env: Env, num_envs: int, autoreset_mode: str = SAME_STEP):
+        if autoreset_mode not in AUTORESET_MODES:
+            raise ValueError(f"unknown autoreset_mode {autoreset_mode!r}; valid: {', '.join(AUTORESET_MODES)}")
         self.env = env
         self.num_envs = num_envs
+        self.autoreset_mode = autoreset_mode
         self.observation_size = env.observation_size
         self.action_size = env.action_size
         self.episode_length = env.episode_length
@@ -37,24 +46,28 @@ class VectorEnv:
         return self._with_final_obs(states, states.obs), jax.random.split(k_next, self.num_envs)
 
     def step(self, states: State, actions: jax.Array, reset_keys: jax.Array) -> tuple[State, jax.Array]:
-        """Step every env; ended ones restart. `info["final_obs"]` is the real next observation."""
+        """Step every env and reset as the mode says. `info["final_obs"]` is the real next observation."""
         inner = states.replace(info={k: v for k, v in states.info.items() if k != "final_obs"})
         stepped = jax.vmap(self.env.step)(inner, actions)
-        ended = jnp.logical_or(stepped.done > 0, stepped.truncated > 0)
+        if self.autoreset_mode == SAME_STEP:
+            merged, reset_keys = self._reset(ended(stepped), stepped, reset_keys, ("data", "obs", "info"))
+        elif self.autoreset_mode == NEXT_STEP:  # the envs that ended on the previous step start again
+            merged, reset_keys = self._reset(ended(inner), stepped, reset_keys, _ALL_FIELDS)
+        else:
+            merged = stepped
+        return self._with_final_obs(merged, stepped.obs if self.autoreset_mode == SAME_STEP else merged.obs), reset_keys
 
-        def do_reset(args):
-            st, keys = args
-            split = jax.vmap(jax.random.split)(keys)
-            fresh = jax.vmap(self.env.reset)(split[:, 0])
-            merged = st.replace(
-                data=_select(ended, fresh.data, st.data),
-                obs=_select(ended, fresh.obs, st.obs),
-                info=_select(ended, fresh.info, st.info),
-            )
-            return merged, jnp.where(ended[:, None], split[:, 1], keys)
+    def reset_envs(self, states: State, reset_keys: jax.Array, mask: jax.Array) -> tuple[State, jax.Array]:
+        """Fresh episodes in the envs where `mask` (shape `(num_envs,)`) is set; the others unchanged."""
+        inner = states.replace(info={k: v for k, v in states.info.items() if k != "final_obs"})
+        merged, reset_keys = self._reset(mask, inner, reset_keys, _ALL_FIELDS)
+        return self._with_final_obs(merged, merged.obs), reset_keys
 
-        merged, reset_keys = jax.lax.cond(jnp.any(ended), do_reset, lambda a: a, (stepped, reset_keys))
-        return self._with_final_obs(merged, stepped.obs), reset_keys
+    def _reset(self, mask: jax.Array, states: State, keys: jax.Array, fields: tuple[str, ...]):
+        """`fields` of a fresh reset where `mask`; a masked env's key advances, the others keep theirs."""
+        split = jax.vmap(jax.random.split)(keys)
+        merged = reset_ended(mask, states, jax.vmap(self.env.reset), split[:, 0], fields)
+        return merged, jnp.where(mask[:, None], split[:, 1], keys)
 
     @staticmethod
     def _with_final_obs(states: State, final_obs: jax.Array) -> State:

@@ -13,7 +13,16 @@ same task (`SafetyPointGoal2-v0` ...): `sgn_sync`, one process, and `sgn_async`,
 per env (up to `--sgn-max-procs` envs), run by `studies/envs/sgn_vector_bench.py` in the
 `--sgn-venv` (skipped, with the reason in the JSON, where that venv is absent).
 `ratio_vs_sgn` = agent-steps/s / the faster Safety-Gymnasium mode at the same num_envs, same run.
+
+The outputs belong to the caller: `gym_numpy` copies the program's outputs into writable host
+arrays, and reports that copy (`copy_ms_per_step`: every array of one step's outputs copied
+as the adapter copies them, timed alone over `--copy-repeats`) against its step
+(`copy_frac_of_step`). `gym_torch` and `gym_jax` make no host copy (DLPack wraps the program's
+own output buffers).
 CPU: python -m studies.envs.gym_benchmark --sizes 16,64 --steps 30 --out results/envs/gym_bench_cpu.json
+The copy at the GPU sizes, on a CPU: python -m studies.envs.gym_benchmark --sizes 1024,8192 --steps 3
+    --repeats 2 --outputs numpy,torch --direct none --out results/envs/gym_copy_cpu.json
+GPU: python -m studies.envs.gym_benchmark --out results/envs/gym_bench_gpu.json   (1024,8192 by default)
 """
 
 from __future__ import annotations
@@ -68,8 +77,18 @@ def bench_direct_loop(env, num_envs: int, acts: list, repeats: int) -> dict:
     return _result(num_envs, len(acts), compile_s, _timed(once, jax.block_until_ready, len(acts), repeats))
 
 
-def bench_gym(name: str, num_envs: int, output: str, acts: np.ndarray, repeats: int, max_episode_steps) -> dict:
-    """`make_vec(..., output=output).step` with actions of the output's type."""
+def copy_seconds(out: tuple, repeats: int) -> float:
+    """Seconds to copy every array of one step's NumPy outputs as the adapter does (`np.array`)."""
+    arrays = [x for x in (*out[:-1], *out[-1].values()) if isinstance(x, np.ndarray)]
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        [np.array(x) for x in arrays]
+    return (time.perf_counter() - t0) / repeats
+
+
+def bench_gym(name: str, num_envs: int, output: str, acts: np.ndarray, repeats: int, max_episode_steps,
+              copy_repeats: int = 20) -> dict:
+    """`make_vec(..., output=output).step` with actions of the output's type; NumPy: the copy's cost too."""
     envs = gym.make_vec(name, num_envs, output=output, max_episode_steps=max_episode_steps)
     t0 = time.perf_counter()
     envs.reset(seed=0)
@@ -82,6 +101,9 @@ def bench_gym(name: str, num_envs: int, output: str, acts: np.ndarray, repeats: 
         typed = list(acts) if output == "numpy" else [jax.device_put(a, envs.device) for a in acts]
     sync = jax.block_until_ready if output == "jax" else (lambda out: None)  # numpy, torch: already there
     res = _result(num_envs, len(acts), compile_s, _timed(lambda t: envs.step(typed[t])[0], sync, len(acts), repeats))
+    if output == "numpy":
+        copy_s = copy_seconds(envs.step(typed[0]), copy_repeats)
+        res.update(copy_ms_per_step=1e3 * copy_s, copy_frac_of_step=copy_s / (1e-3 * res["ms_per_agent_step"]))
     envs.close()
     return res
 
@@ -110,6 +132,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--outputs", default="numpy,torch,jax", help="comma list of gym outputs (torch where importable)")
     p.add_argument("--direct", default="scan,loop", help="comma list of direct paths: scan, loop (or none)")
     p.add_argument("--max-episode-steps", type=int, default=None, help="the gym env's time limit (default 1000)")
+    p.add_argument("--copy-repeats", type=int, default=20, help="timed copies of one step's NumPy outputs")
     p.add_argument("--sgn-venv", type=pathlib.Path, default=ROOT / ".venv-sgn", help="Safety-Gymnasium 1.0.0 venv")
     p.add_argument("--sgn-steps", type=int, default=50, help="timed steps of the Safety-Gymnasium baseline")
     p.add_argument("--sgn-max-procs", type=int, default=16, help="largest num_envs run with a process per env")
@@ -142,7 +165,7 @@ def main(argv: list[str] | None = None) -> dict:
         if "loop" in direct:
             run["direct_loop"] = bench_direct_loop(env, n, [jax.device_put(x) for x in acts], a.repeats)
         for o in outputs:
-            run[f"gym_{o}"] = bench_gym(a.env, n, o, acts, a.repeats, a.max_episode_steps)
+            run[f"gym_{o}"] = bench_gym(a.env, n, o, acts, a.repeats, a.max_episode_steps, a.copy_repeats)
         sgn = bench_sgn(a.sgn_venv, a.env, n, a.sgn_steps, a.sgn_max_procs)
         run["sgn"] = sgn
         if "skipped" in sgn:
@@ -153,7 +176,9 @@ def main(argv: list[str] | None = None) -> dict:
                 r["ratio_vs_sgn"] = r["agent_steps_per_s"] / best if best else None
                 print(f"  num_envs={n:6d} {key:12s} {r['agent_steps_per_s']:10.0f} agent-steps/s "
                       f"compile {r.get('compile_s', 0):.1f}s" + (f" x{r['ratio_vs_sgn']:.2f} vs Safety-Gymnasium"
-                                                                   if best else ""), flush=True)
+                                                                   if best else "")
+                      + (f" copy {r['copy_ms_per_step']:.3f} ms/step ({100 * r['copy_frac_of_step']:.3f} % of the step)"
+                         if "copy_ms_per_step" in r else ""), flush=True)
         for m in ("sync", "async"):
             if m in sgn:
                 print(f"  num_envs={n:6d} sgn_{m:8s} {sgn[m]['agent_steps_per_s']:10.0f} agent-steps/s "

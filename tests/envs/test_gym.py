@@ -1,5 +1,7 @@
-"""envs_mjx.gym on PointGoal2: Gymnasium's checker, the vector env's step and auto-reset, seeding, the
-output types, agreement with envs_mjx.make, and a PyTorch training loop on the torch output.
+"""envs_mjx.gym on PointGoal2: Gymnasium's checker, the vector env's step and auto-reset (both modes that
+auto-reset, under Gymnasium's own wrappers), its Gymnasium surface (call, get_attr, set_attr, spec),
+seeding, the output types and who owns them, agreement with envs_mjx.make, and a PyTorch training
+loop on the torch output. The libraries people train with: test_gym_libraries.py.
 
 Compiling is the cost. Every vector test uses one configuration (8 envs, 5-step episodes), whose
 programs envs_mjx.gym compiles once per process and shares between env objects; the agreement test
@@ -7,6 +9,7 @@ steps the env tests' shared batch-8 programs (tests/envs/_helpers.py), so the fi
 PointGoal2 group beside them.
 """
 
+import copy
 import os
 import subprocess
 import sys
@@ -21,6 +24,7 @@ pytest.importorskip("gymnasium", reason="needs the gym extra: pip install -e '.[
 from gymnasium.error import ResetNeeded  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
+from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics  # noqa: E402
 
 from envs_mjx import gym  # noqa: E402
 from tests.envs._helpers import programs  # noqa: E402
@@ -53,6 +57,7 @@ def actions(seed: int, steps: int) -> np.ndarray:
     (dict(name="PointGoal2", num_envs=2, render_mode="human"), "valid: None, 'rgb_array'"),
     (dict(name="PointGoal2", num_envs=2, max_episode_steps=0), "max_episode_steps must be an int >= 1"),
     (dict(name="PointGoal2", num_envs=2, device="tpu:7"), "none such here"),
+    (dict(name="PointGoal2", num_envs=2, autoreset_mode="sometimes"), "valid: AutoresetMode.SAME_STEP, NEXT_STEP"),
 ])
 def test_bad_arguments_name_the_valid_values(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -65,7 +70,7 @@ def test_safety_gymnasium_ids_are_aliases():
 
 
 def test_spaces_and_the_six_values(vec):
-    assert vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert vec.autoreset_mode == vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     assert vec.single_observation_space.shape == (60,) and vec.single_observation_space.dtype == np.float32
     assert vec.observation_space.shape == (N, 60) and vec.action_space.shape == (N, 2)
     assert np.all(vec.action_space.low == -1) and np.all(vec.action_space.high == 1)
@@ -107,6 +112,45 @@ def test_same_step_autoreset_starts_a_fresh_layout(vec):
     obs, _, _, _, truncated, info = vec.step(acts[LIMIT])
     assert not truncated.any() and not info["_final_obs"].any()
     np.testing.assert_array_equal(info["final_obs"], obs)
+
+
+def test_next_step_autoreset_under_gymnasiums_wrappers(vec):
+    """NEXT_STEP, Gymnasium's own default: NormalizeObservation(RecordEpisodeStatistics(...)) runs on it.
+
+    The ended episode's last observation comes one step later than SAME_STEP's reset, and that step
+    restarts from the layout SAME_STEP draws (the same per-env reset keys)."""
+    raw = vector(autoreset_mode=AutoresetMode.NEXT_STEP, cost_in_info=True)
+    assert raw.autoreset_mode == raw.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    envs = NormalizeObservation(RecordEpisodeStatistics(raw))
+    acts = actions(7, LIMIT + 1)
+    vec.reset(seed=7)
+    same = [vec.step(a) for a in acts]
+    envs.reset(seed=7)
+    nxt, raw_obs = [], []
+    for a in [*acts[:LIMIT], np.full((N, 2), 0.5, np.float32), acts[LIMIT]]:  # the reset step's action is ignored
+        nxt.append(envs.step(a))
+        raw_obs.append(np.asarray(raw.state.obs))
+    for t in range(LIMIT - 1):  # two programs: equal up to XLA's float rounding
+        np.testing.assert_allclose(raw_obs[t], same[t][0], atol=1e-5)
+        np.testing.assert_allclose(nxt[t][1], same[t][1], atol=1e-6)  # rewards
+        np.testing.assert_array_equal(nxt[t][4]["cost"], same[t][2])
+    _, reward, terminated, truncated, info = nxt[LIMIT - 1]
+    assert truncated.all() and not terminated.any() and "final_obs" not in info
+    np.testing.assert_allclose(raw_obs[LIMIT - 1], same[LIMIT - 1][5]["final_obs"], atol=1e-5)  # the ended episode's last
+    np.testing.assert_array_equal(info["episode"]["l"], LIMIT)
+    np.testing.assert_allclose(info["episode"]["r"], sum(out[1] for out in same[:LIMIT]), rtol=1e-5)
+    _, reward, terminated, truncated, info = nxt[LIMIT]  # the reset step
+    assert not (reward.any() or info["cost"].any() or terminated.any() or truncated.any())
+    np.testing.assert_allclose(raw_obs[LIMIT], same[LIMIT - 1][0], atol=1e-5)  # the new episode's first observation
+    np.testing.assert_allclose(raw_obs[LIMIT + 1], same[LIMIT][0], atol=1e-5)
+    assert envs.obs_rms.count > LIMIT and not np.allclose(nxt[-1][0], raw_obs[-1])  # normalized
+    # SAME_STEP: RecordEpisodeStatistics counts the same episode; the observation wrappers refuse the mode
+    stats = RecordEpisodeStatistics(vector(cost_in_info=True))
+    stats.reset(seed=7)
+    info = [stats.step(a) for a in acts[:LIMIT]][-1][4]
+    np.testing.assert_array_equal(info["episode"]["l"], LIMIT)
+    with pytest.raises(ValueError, match="NEXT_STEP"):
+        NormalizeObservation(vector(cost_in_info=True))
 
 
 def test_seeds_reproduce_layouts_and_resets(vec):
@@ -152,6 +196,84 @@ def test_cost_in_info_gives_gymnasiums_five_values(vec):
     np.testing.assert_array_equal(out5[-1]["cost"], out6[2])
     assert out5[-1]["_cost"].all()
     np.testing.assert_array_equal(out5[1], out6[1])
+
+
+def test_outputs_belong_to_the_caller(vec):
+    """Writable NumPy arrays, each its own: editing them in place changes neither the env's state nor
+    its later steps (Safety-Gymnasium's vector env hands out arrays that are the caller's too)."""
+    acts = actions(8, LIMIT + 1)
+
+    def run(edit: bool) -> list:
+        obs, _ = vec.reset(seed=8)
+        seen = [obs.copy()]
+        if edit:
+            obs -= obs.mean(0)
+        for a in acts:
+            out = vec.step(a)
+            seen.append(copy.deepcopy(out))
+            if edit:
+                state_obs = np.asarray(vec.state.obs).copy()
+                arrays = [*out[:5], *out[5].values()]
+                assert all(x.flags.writeable and x.flags.owndata for x in arrays)
+                assert len({id(x) for x in arrays}) == len(arrays)  # no two outputs share an array
+                for x in arrays:
+                    x[...] = np.ones_like(x)
+                np.testing.assert_array_equal(np.asarray(vec.state.obs), state_obs)
+        return seen
+
+    clean, edited = run(False), run(True)
+    for a, b in zip(jax.tree.leaves(clean), jax.tree.leaves(edited)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_torch_outputs_share_no_memory_with_the_state(vec):
+    torch = pytest.importorskip("torch", reason="needs the torch extra: pip install -e '.[torch]'")
+    env = vector(output="torch")
+    obs, _ = env.reset(seed=9)
+    obs.mul_(0)
+    assert np.abs(np.asarray(env.state.obs)).max() > 0
+    first = env.step(torch.zeros((N, 2)))
+    state = jax.device_get(env.state)
+    for x in [*first[:5], *first[5].values()]:
+        x.zero_()
+    np.testing.assert_array_equal(np.asarray(env.state.obs), state.obs)
+    np.testing.assert_array_equal(np.asarray(env.state.reward), state.reward)
+    vec.reset(seed=9)
+    ref = [vec.step(np.zeros((N, 2), np.float32)) for _ in range(2)][1]
+    np.testing.assert_array_equal(env.step(torch.zeros((N, 2)))[0].numpy(), ref[0])
+
+
+def test_the_gymnasium_vector_env_surface():
+    """call / get_attr / set_attr as Gymnasium's vector envs have them, a spec, an idempotent close."""
+    env = vector()
+    assert env.get_attr("render_mode") == (None,) * N and env.call("render") == (None,) * N
+    assert env.get_attr("observation_space") == (env.single_observation_space,) * N
+    assert env.call("obs_layout")[0] == env.obs_layout
+    env.set_attr("render_mode", "rgb_array")
+    assert env.render_mode == "rgb_array" and env.get_attr("render_mode") == ("rgb_array",) * N
+    env.set_attr("render_mode", [None] * N)
+    env.set_attr("tag", "mine")
+    assert env.get_attr("tag") == ("mine",) * N
+    with pytest.raises(ValueError, match="valid: None, 'rgb_array'"):
+        env.set_attr("render_mode", "human")
+    with pytest.raises(ValueError, match="one value for all"):
+        env.set_attr("render_mode", ["rgb_array"] + [None] * (N - 1))
+    with pytest.raises(ValueError, match="length equal to the number of environments"):
+        env.set_attr("render_mode", [None])
+    with pytest.raises(AttributeError, match="settable attributes are render_mode"):
+        env.set_attr("num_envs", 3)
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        env.get_attr("nothing")
+    with pytest.raises(AttributeError, match="only 'render'"):
+        env.call("step", np.zeros((N, 2)))
+    spec = env.spec
+    assert spec.id == "SafetyPointGoal2-v0" and spec.max_episode_steps == LIMIT
+    assert spec.vector_entry_point == "envs_mjx.gym:make_vec" and spec.entry_point == "envs_mjx.gym:make"
+    assert spec.kwargs["name"] == "PointGoal2" and spec.kwargs["autoreset_mode"] == "same_step"
+    assert "SafetyPointGoal2-v0" in spec.to_json()
+    env.close()
+    env.close()
+    assert env.closed
 
 
 def test_jax_output_stays_on_the_device():

@@ -33,6 +33,8 @@ def test_tiny_run_writes_every_path_and_a_skipped_baseline(tmp_path):
         r = run[key]
         assert r["num_envs"] == 8 and r["agent_steps_per_s"] > 0 and len(r["call_s"]) == 1, key
         assert r["ratio_vs_sgn"] is None
+    assert run["gym_numpy"]["copy_ms_per_step"] > 0 and 0 < run["gym_numpy"]["copy_frac_of_step"] < 1
+    assert "copy_ms_per_step" not in run["gym_jax"]
     assert "no Safety-Gymnasium venv" in run["sgn"]["skipped"]
 
 
