@@ -8,7 +8,7 @@ import pytest
 
 from envs_mjx.env import AutoReset, reset_ended, select
 from envs_mjx.vector import VectorEnv
-from opac2_jax.toy_env import ToyPointGoal
+from opac2_jax.testing.toy_env import ToyPointGoal
 
 N, LIMIT = 3, 4
 
