@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
                 print(f"  num_envs={n:6d} {key:12s} {r['agent_steps_per_s']:10.0f} agent-steps/s "
                       f"compile {r.get('compile_s', 0):.1f}s" + (f" x{r['ratio_vs_sgn']:.2f} vs Safety-Gymnasium"
                                                                    if best else "")
-                      + (f" copy {r['copy_ms_per_step']:.3f} ms/step ({100 * r['copy_frac_of_step']:.3f} % of the step)"
+                      + (f" copy {r['copy_ms_per_step']:.3f} ms/step ({100 * r['copy_frac_of_step']:.2g} % of the step)"
                          if "copy_ms_per_step" in r else ""), flush=True)
         for m in ("sync", "async"):
             if m in sgn:
