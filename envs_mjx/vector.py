@@ -16,6 +16,8 @@ Three auto-reset modes, Gymnasium's (`gymnasium.vector.AutoresetMode`), all insi
 
 from __future__ import annotations
 
+from typing import Optional
+
 import jax
 import jax.numpy as jnp
 
@@ -47,20 +49,33 @@ class VectorEnv:
 
     def step(self, states: State, actions: jax.Array, reset_keys: jax.Array) -> tuple[State, jax.Array]:
         """Step every env and reset as the mode says. `info["final_obs"]` is the real next observation."""
-        inner = states.replace(info={k: v for k, v in states.info.items() if k != "final_obs"})
-        stepped = jax.vmap(self.env.step)(inner, actions)
+        inner = self.inner(states)
+        return self.auto_reset(jax.vmap(self.env.step)(inner, actions), reset_keys, before=inner)
+
+    @staticmethod
+    def inner(states: State) -> State:
+        """The states as the env's own `step` takes them (without `final_obs`)."""
+        return states.replace(info={k: v for k, v in states.info.items() if k != "final_obs"})
+
+    def auto_reset(self, stepped: State, reset_keys: jax.Array, before: Optional[State] = None
+                   ) -> tuple[State, jax.Array]:
+        """The second half of `step`, for callers that step these envs in a larger vmapped call.
+
+        `before`: the states that step started from (`inner(states)`); `"next_step"` needs them."""
         if self.autoreset_mode == SAME_STEP:
             merged, reset_keys = self._reset(ended(stepped), stepped, reset_keys, ("data", "obs", "info"))
-        elif self.autoreset_mode == NEXT_STEP:  # the envs that ended on the previous step start again
-            merged, reset_keys = self._reset(ended(inner), stepped, reset_keys, _ALL_FIELDS)
+            return self._with_final_obs(merged, stepped.obs), reset_keys
+        if self.autoreset_mode == NEXT_STEP:  # the envs that ended on the previous step start again
+            if before is None:
+                raise ValueError("auto_reset in 'next_step' mode needs before=, the states the step started from")
+            merged, reset_keys = self._reset(ended(before), stepped, reset_keys, _ALL_FIELDS)
         else:
             merged = stepped
-        return self._with_final_obs(merged, stepped.obs if self.autoreset_mode == SAME_STEP else merged.obs), reset_keys
+        return self._with_final_obs(merged, merged.obs), reset_keys
 
     def reset_envs(self, states: State, reset_keys: jax.Array, mask: jax.Array) -> tuple[State, jax.Array]:
         """Fresh episodes in the envs where `mask` (shape `(num_envs,)`) is set; the others unchanged."""
-        inner = states.replace(info={k: v for k, v in states.info.items() if k != "final_obs"})
-        merged, reset_keys = self._reset(mask, inner, reset_keys, _ALL_FIELDS)
+        merged, reset_keys = self._reset(mask, self.inner(states), reset_keys, _ALL_FIELDS)
         return self._with_final_obs(merged, merged.obs), reset_keys
 
     def _reset(self, mask: jax.Array, states: State, keys: jax.Array, fields: tuple[str, ...]):

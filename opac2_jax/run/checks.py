@@ -8,6 +8,7 @@ from typing import Any
 
 from opac2_jax import allowed_values as domains
 from opac2_jax.run.flags import HPARAM_FLAGS, TEST_ENVS, ConfigError, TrainConfig, flag, hparam_domain_text
+from opac2_jax.training import precision
 
 
 def task_names(cfg: TrainConfig) -> tuple[str, ...]:
@@ -17,12 +18,10 @@ def task_names(cfg: TrainConfig) -> tuple[str, ...]:
 
 def check_packable(names: tuple[str, ...]) -> None:
     """Tasks share one program only with one action size (the networks' outputs): Point and Car (2)
-    together, Doggo's (12) apart; the toy task trains alone."""
+    together, Doggo's (12) apart; the toy tasks (1) with each other."""
     import envs_mjx
 
-    if any(n in TEST_ENVS for n in names):
-        raise ConfigError(f"--env {','.join(names)}: {TEST_ENVS[0]} trains alone, not with other tasks")
-    sizes = {n: envs_mjx.action_size(n) for n in names}
+    sizes = {n: 1 if n in TEST_ENVS else envs_mjx.action_size(n) for n in names}
     if len(set(sizes.values())) > 1:
         listed = ", ".join(f"{n} {s}" for n, s in sizes.items())
         raise ConfigError(f"--env {','.join(names)}: tasks in one program must share the action size ({listed})")
@@ -38,8 +37,8 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGORITHMS)}")
     names = task_names(cfg)
     for name in names:
-        if name not in ENV_NAMES + TEST_ENVS:
-            raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES + TEST_ENVS)}")
+        if name not in ENV_NAMES + tuple(TEST_ENVS):
+            raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES + tuple(TEST_ENVS))}")
     if len(set(names)) != len(names):
         raise ConfigError(f"--env {cfg.env}: a task is named twice")
     if len(names) > 1:
@@ -62,8 +61,12 @@ def validate(cfg: TrainConfig) -> None:
             raise ConfigError(f"--{name.replace('_', '-')}: {cfg.algo} has no such hyperparameter")
     if cfg.distributed not in ("auto", "on", "off"):
         raise ConfigError(f"--distributed must be auto, on or off, got {cfg.distributed!r}")
-    if cfg.matmul_precision not in ("highest", "high", "default"):
-        raise ConfigError(f"--matmul-precision must be highest, high or default, got {cfg.matmul_precision!r}")
+    if cfg.eval_mode not in ("auto", "lanes", "separate"):
+        raise ConfigError(f"--eval-mode must be auto, lanes or separate, got {cfg.eval_mode!r}")
+    try:
+        precision.resolve(cfg.matmul_precision)
+    except precision.PrecisionError as exc:
+        raise ConfigError(str(exc)) from None
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
     if cfg.physics and any(name in TEST_ENVS for name in names):

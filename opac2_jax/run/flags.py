@@ -15,8 +15,10 @@ from opac2_jax import allowed_values as domains
 from opac2_jax import hyperparameters
 from opac2_jax.allowed_values import Within, within
 
-# A 1-D task (opac2_jax/testing/toy_env.py) for tests and debugging: learns in seconds on a CPU.
-TEST_ENVS = ("ToyPointGoal",)
+# 1-D tasks (opac2_jax/testing/toy_env.py) for tests and debugging: they learn in seconds on a CPU.
+# Each name gives the toy's extra observations: the wide one packs with the plain one into one program
+# of two observation widths, as Safety Gym tasks of one action size do.
+TEST_ENVS = {"ToyPointGoal": 0, "ToyPointGoalWide": 2}
 
 
 class ConfigError(ValueError):
@@ -79,6 +81,10 @@ class _Flags:
     """Env steps per member between evaluations; every run also ends with one. 0 turns evaluation off."""
     eval_episodes: Annotated[int, within("[1, inf)")] = 4
     """Evaluation episodes per member and per mode (stochastic and mean action)."""
+    eval_mode: str = "auto"
+    """How evaluation episodes are played: lanes (inside the training iterations' env calls, on a
+    snapshot of the members; the records come episode_length iterations later), separate (a rollout
+    of their own at each evaluation point), or auto: lanes on a GPU, separate elsewhere."""
     val_fraction: Annotated[float, within("[0, 0.5)")] = 0.05
     """Fraction of collected transitions routed to the held-out validation buffer (every
     round(1 / fraction)-th iteration); 0 turns the validation buffer off."""
@@ -123,7 +129,15 @@ class _Flags:
     """Multi-host: 'auto' joins jax.distributed when JAX_COORDINATOR_ADDRESS/JAX_NUM_PROCESSES/JAX_PROCESS_ID
     are set or under a multi-task SLURM job; 'on' always (cluster auto-detection); 'off' never."""
     matmul_precision: str = "highest"
-    """XLA matmul precision: highest (default, reproducible fp32), high or default (TF32 on Ampere+ GPUs)."""
+    """Matmul precision of the networks (the physics stays fp32): highest (default, reproducible fp32),
+    tf32 (TF32 inputs, fp32 accumulation; NVIDIA GPUs from Ampere on), bf16 (bf16 inputs, fp32
+    accumulation, fp32 parameters and optimizer state), or XLA's hints high and default (TF32 on
+    Ampere+ GPUs, fp32 on the CPU). tf32 and bf16 are refused where the backend would not run them as
+    named: the CPU cannot run TF32 and computes bf16 matmuls in fp32."""
+    compile_cache: str = "auto"
+    """Folder of compiled programs kept between runs, or off. auto: $OPAC2_JAX_CACHE_DIR if set (empty
+    or off: none), else JAX's JAX_COMPILATION_CACHE_DIR, else $XDG_CACHE_HOME/opac2-jax/xla
+    (~/.cache/opac2-jax/xla)."""
     physics: Annotated[str, within(physics_domains_text, "(default: none; keys and their values: {domain})")] = ""
     """Env physics overrides, 'key=value,key=value' (see envs_mjx.make)."""
 

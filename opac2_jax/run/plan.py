@@ -17,11 +17,11 @@ from typing import Any, Mapping
 
 from opac2_jax.run import checks, notes
 from opac2_jax.run import folder as rundir
-from opac2_jax.run.flags import ConfigError, TrainConfig, config_from_json, config_to_json
+from opac2_jax.run.flags import TEST_ENVS, ConfigError, TrainConfig, config_from_json, config_to_json
 
 # Settings that may differ between a run and its resume.
 RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
-             "distributed", "first_chunk_timeout"}
+             "distributed", "first_chunk_timeout", "compile_cache"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +62,12 @@ class EvalSpec:
     episodes: int
     q_error_horizon: int
     batch_size: int
+    mode: str = "separate"  # lanes, separate, or auto until `for_backend` decides it
+
+    @property
+    def lanes(self) -> bool:
+        """Whether the episodes are played inside the training iterations (`training.eval_lanes`)."""
+        return self.mode == "lanes" and self.every > 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,7 +94,8 @@ class RunPlan:
     chunk_steps: int  # env steps per member between two records
     devices: str
     distributed: str
-    matmul_precision: str
+    matmul_precision: str  # --matmul-precision's name (training.precision resolves it)
+    compile_cache: str  # --compile-cache (training.compile_cache chooses the folder)
     progress: bool
     tensorboard: bool
     drop_diverged: bool
@@ -110,9 +117,11 @@ class RunPlan:
         return self.loop.num_envs
 
     def worlds_per_call(self, task: TaskPlan) -> int:
-        """Envs stepped by a task's largest vmapped call: its training block (members × num_envs) or
-        its evaluation (members × 2 × eval_episodes, stochastic and mean-action side by side)."""
-        return len(task.members) * max(self.loop.num_envs, 2 * self.evaluation.episodes)
+        """Envs stepped by a task's largest vmapped call: its training block, members × (num_envs plus
+        2 × eval_episodes per evaluation slot, the lanes stepped in the same call), or a separate
+        evaluation (members × 2 × eval_episodes, stochastic and mean-action side by side)."""
+        lanes = 2 * self.evaluation.episodes
+        return len(task.members) * max(self.loop.num_envs + self.loop.eval_slots * lanes, lanes)
 
     def notes_at(self, step: int) -> list[str]:
         """The start-up notes of a run that starts at `step` (a resume's checkpoint)."""
@@ -146,7 +155,7 @@ def merge_resume(cli: TrainConfig) -> TrainConfig:
             raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
     return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
                                tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
-                               first_chunk_timeout=cli.first_chunk_timeout,
+                               first_chunk_timeout=cli.first_chunk_timeout, compile_cache=cli.compile_cache,
                                # the saved topology unless the command line names another
                                devices=cli.devices if cli.devices != default.devices else saved.devices,
                                distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
@@ -215,16 +224,51 @@ def _algo_config(cfg: TrainConfig, task: str, algo: Any) -> Any:
     return algo.Config(**{k: v for k, v in static.items() if k in algo.config_fields()})
 
 
+def episode_length(name: str) -> int:
+    """Steps of an episode of task `name`, before any env is built (the loop's shape depends on it)."""
+    if name in TEST_ENVS:
+        from opac2_jax.testing.toy_env import ToyPointGoal
+        return ToyPointGoal().episode_length
+    from envs_mjx.env import Env
+    return Env.episode_length
+
+
+def eval_slots(cfg: TrainConfig) -> int:
+    """Evaluations in flight at once with --eval-mode lanes (`eval_lanes.slot_count`); 0 otherwise."""
+    from opac2_jax.training import eval_lanes
+
+    if cfg.eval_mode != "lanes":
+        return 0
+    length = max(episode_length(name) for name in checks.task_names(cfg))
+    return eval_lanes.slot_count(length, cfg.num_envs, cfg.eval_every, cfg.chunk_iterations)
+
+
 def loop_spec(cfg: TrainConfig, **overrides: Any) -> Any:
     """The loop's static shape for `cfg`: chunks of chunk_steps // num_envs iterations, every
-    round(1 / val_fraction)-th iteration to the validation buffer; `overrides` replace fields."""
+    round(1 / val_fraction)-th iteration to the validation buffer, `eval_slots(cfg)` evaluations in
+    flight; `overrides` replace fields."""
     from opac2_jax.training.loop import LoopSpec
 
     spec = LoopSpec(num_envs=cfg.num_envs, utd=cfg.utd, batch_size=cfg.batch_size, buffer_size=cfg.buffer_size,
                     val_buffer_size=cfg.val_buffer_size, val_every=cfg.val_every, initial_steps=cfg.initial_steps,
                     update_after=cfg.update_after, chunk_iterations=cfg.chunk_iterations,
-                    reset_every=cfg.reset_every)
+                    reset_every=cfg.reset_every, eval_slots=eval_slots(cfg), eval_episodes=cfg.eval_episodes,
+                    q_error_horizon=cfg.q_error_horizon)
     return dataclasses.replace(spec, **overrides)
+
+
+def for_backend(plan: RunPlan, backend: str) -> RunPlan:
+    """The plan with --eval-mode auto decided for the JAX backend `backend`: lanes on a GPU, where
+    a call of a few hundred envs is latency-bound and the lanes ride along almost free, separate
+    elsewhere (docs/performance.md). The decided mode is what config.json records."""
+    if plan.evaluation.mode != "auto":
+        return plan
+    mode = "lanes" if backend in ("gpu", "cuda", "rocm") else "separate"
+    cfg = dataclasses.replace(config_from_json(dict(plan.flags)), eval_mode=mode)
+    tasks = tuple(dataclasses.replace(t, flags=_frozen({**t.flags, "eval_mode": mode})) for t in plan.tasks)
+    return dataclasses.replace(plan, tasks=tasks, loop=dataclasses.replace(plan.loop, eval_slots=eval_slots(cfg)),
+                               evaluation=dataclasses.replace(plan.evaluation, mode=mode),
+                               flags=_frozen({**plan.flags, "eval_mode": mode}))
 
 
 def resolve(cli: TrainConfig, check_run_dir: bool = True) -> RunPlan:
@@ -251,11 +295,12 @@ def resolve(cli: TrainConfig, check_run_dir: bool = True) -> RunPlan:
                                   cfg, env=name, resume=None, out=cfg.out if len(names) == 1 else run_dir)))))
     return RunPlan(
         algo=cfg.algo, tasks=tuple(tasks), loop=loop_spec(cfg),
-        evaluation=EvalSpec(cfg.eval_every, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size),
+        evaluation=EvalSpec(cfg.eval_every, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size, cfg.eval_mode),
         checkpoints=CheckpointSpec(cfg.checkpoint_every, cfg.keep_checkpoints, cfg.buffer_checkpoint),
         run_dir=program_dir, resume=cfg.resume is not None, overwrite=cfg.overwrite, seed=cfg.seed,
         end_step=cfg.end_step, chunk_steps=cfg.chunk_iterations * cfg.num_envs, devices=cfg.devices,
-        distributed=cfg.distributed, matmul_precision=cfg.matmul_precision, progress=cfg.progress,
+        distributed=cfg.distributed, matmul_precision=cfg.matmul_precision,
+        compile_cache=cfg.compile_cache, progress=cfg.progress,
         tensorboard=cfg.tensorboard, drop_diverged=cfg.drop_diverged, first_chunk_timeout=cfg.first_chunk_timeout,
         flags=_frozen(config_to_json(dataclasses.replace(cfg, resume=None))),
         notes=tuple(notes.adjustments(cfg, 0)))

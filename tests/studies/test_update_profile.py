@@ -2,8 +2,10 @@
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from studies.trainer.update_profile import loop_launches, summarise_trace
+from studies.trainer.update_profile import (compiled_side_by_side, error_row, jax_precision, loop_launches,
+                                            summarise_trace)
 
 
 def test_loop_launches_counts_only_the_loop_body():
@@ -30,3 +32,31 @@ def test_summarise_trace_reads_only_the_device_streams():
     assert out["kernels_per_update"] == 2.0
     assert out["busy_us_per_update"] == 5.0
     assert out["top_kernels_us_per_update"] == {"gemm": 4.0, "fusion": 1.0}
+
+
+def test_programs_compile_side_by_side_in_order():
+    shapes = [(4, 4), (8, 8), (2, 2)]
+    with jax.default_matmul_precision(jax_precision("bf16")):  # lowered at a train.py precision name
+        programs = [jax.jit(lambda x: x @ x).lower(jnp.ones(s)) for s in shapes]
+    assert jax_precision("tf32") == "TF32_TF32_F32" and jax_precision("highest") == "highest"
+    compiled = compiled_side_by_side(programs)
+    for shape, (executable, seconds) in zip(shapes, compiled):
+        np.testing.assert_allclose(np.asarray(executable(jnp.full(shape, 2.0))), np.full(shape, 4.0 * shape[0]))
+        assert seconds > 0
+
+
+class _Refused:
+    """A lowered program whose compile the backend refuses, as XLA refuses a dot algorithm it lacks."""
+
+    def compile(self):
+        raise RuntimeError("UNIMPLEMENTED: no TF32 dot here\nmore detail")
+
+
+def test_a_program_the_backend_cannot_compile_gives_its_error_in_place():
+    good = jax.jit(lambda x: x + 1).lower(jnp.ones(3))
+    (ok, _), (bad, seconds) = compiled_side_by_side([good, _Refused()])
+    np.testing.assert_allclose(np.asarray(ok(jnp.zeros(3))), np.ones(3))
+    assert isinstance(bad, RuntimeError) and seconds >= 0
+    assert error_row("main", "opac2", 5, "tf32", bad) == {
+        "label": "main", "precision": "tf32", "algo": "opac2", "members": 5,
+        "error": "RuntimeError: UNIMPLEMENTED: no TF32 dot here"}
