@@ -33,8 +33,8 @@ Every episode starts from a fresh layout, as in Safety Gym.
 
 `call`, `get_attr` and `set_attr` are Gymnasium's: the envs share one configuration, so each call
 gives `num_envs` equal values (`call("render")`: one frame per env), and `set_attr` takes one value
-for all. Making an env turns on JAX's persistent compilation cache (`use_compilation_cache`) unless
-the process chose a cache directory or turned the cache off.
+for all. Making an env turns on train.py's persistent compilation cache (`use_compilation_cache`)
+unless the process chose a cache directory or turned the cache off.
 
 Safety-Gymnasium ids (`SafetyPointGoal2-v0`, ...) are accepted as aliases of the names in
 `envs_mjx.ENV_NAMES`; they run this project's, i.e. Safety Gym's, tasks, which differ from
@@ -54,7 +54,6 @@ Safety-Gymnasium 1.0 in:
 from __future__ import annotations
 
 import functools
-import os
 from typing import Any, Callable, Optional, Sequence, Union
 
 import gymnasium
@@ -113,20 +112,21 @@ def jax_device(device: Device) -> jax.Device:
 
 
 def use_compilation_cache(path: Optional[str] = None) -> Optional[str]:
-    """Turns on JAX's persistent compilation cache at `path` unless the process already chose one.
+    """Turns on train.py's persistent compilation cache unless the process already chose one, so a
+    fresh process loads the reset and step programs instead of compiling them again.
 
-    A cache directory set before (`JAX_COMPILATION_CACHE_DIR`, `jax.config.update(...)`, train.py's)
-    is kept, and so is a cache turned off (`JAX_ENABLE_COMPILATION_CACHE=false`). The default path
-    is `$XDG_CACHE_HOME/envs_mjx/jax` (`~/.cache/envs_mjx/jax`). A fresh process then loads the
-    reset and step programs instead of compiling them again. Returns the directory in use, or None."""
+    A cache directory set before (`JAX_COMPILATION_CACHE_DIR`, `jax.config.update(...)`) is kept,
+    and so is a cache turned off (`JAX_ENABLE_COMPILATION_CACHE=false`). Otherwise the folder is
+    train.py's (`opac2_jax.training.compile_cache`): `path` (a folder, or "off") as its
+    `--compile-cache`, else `$OPAC2_JAX_CACHE_DIR`, else `~/.cache/opac2-jax/xla`. Returns the
+    directory in use, or None."""
+    if jax.config.jax_enable_compilation_cache and not jax.config.jax_compilation_cache_dir:
+        from opac2_jax.training import compile_cache
+
+        compile_cache.enable(compile_cache.AUTO if path is None else str(path))
     if not jax.config.jax_enable_compilation_cache:
         return None
-    if jax.config.jax_compilation_cache_dir:
-        return jax.config.jax_compilation_cache_dir
-    if path is None:
-        path = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "envs_mjx", "jax")
-    jax.config.update("jax_compilation_cache_dir", path)
-    return path
+    return jax.config.jax_compilation_cache_dir
 
 
 def _converter(output: str) -> Callable[[dict], dict]:

@@ -140,7 +140,8 @@ def test_sb3_ppo_trains_through_sb3_vec_env():
 
 
 def _python(code: str, **env: str) -> subprocess.CompletedProcess:
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
+    environ = {k: v for k, v in os.environ.items()
+               if not k.startswith("JAX_COMPILATION_CACHE") and k != "OPAC2_JAX_CACHE_DIR"}
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env={**environ, **env},
                           capture_output=True, text=True, timeout=300)
 
@@ -162,18 +163,31 @@ def test_envs_mjx_gym_imports_without_the_optional_libraries():
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-3000:]
 
 
-def test_making_an_env_turns_on_the_compilation_cache_unless_the_user_chose(tmp_path):
-    res = _python("""
+def test_making_an_env_turns_on_train_pys_compilation_cache_unless_the_user_chose(tmp_path):
+    res = _python(f"""
+        import os
         import jax
         from envs_mjx import gym
+        from opac2_jax.training import compile_cache
+
+        def unset():
+            jax.config.update("jax_compilation_cache_dir", None)
+            jax.config.update("jax_enable_compilation_cache", True)
+
         assert jax.config.jax_compilation_cache_dir is None
         env = gym.make_vec("PointGoal2", 2)  # builds the model; compiles nothing yet
+        assert jax.config.jax_compilation_cache_dir == str(compile_cache.default_dir())  # train.py's folder
         print(jax.config.jax_compilation_cache_dir)
         jax.config.update("jax_compilation_cache_dir", "/elsewhere")
-        assert gym.use_compilation_cache() == "/elsewhere"
-        jax.config.update("jax_compilation_cache_dir", None)
+        assert gym.use_compilation_cache() == "/elsewhere"  # the process's own choice stays
+        unset()
         jax.config.update("jax_enable_compilation_cache", False)
         assert gym.use_compilation_cache() is None and jax.config.jax_compilation_cache_dir is None
+        unset()
+        assert gym.use_compilation_cache({str(tmp_path / "mine")!r}) == {str(tmp_path / "mine")!r}
+        unset()
+        os.environ["OPAC2_JAX_CACHE_DIR"] = "off"  # train.py's switch turns it off here too
+        assert gym.use_compilation_cache() is None
     """, XDG_CACHE_HOME=str(tmp_path))
     assert res.returncode == 0, res.stderr[-3000:]
-    assert res.stdout.strip().splitlines()[-1] == str(tmp_path / "envs_mjx" / "jax")
+    assert res.stdout.strip().splitlines()[-1] == str(tmp_path / "opac2-jax" / "xla")
