@@ -91,6 +91,24 @@ def test_disabled_steps_on_and_reset_envs_restarts_a_mask():
     assert not np.array_equal(keys3[1], keys[1]) and np.array_equal(keys3[[0, 2]], keys[[0, 2]])
 
 
+@pytest.mark.parametrize("mode", ["same_step", "next_step", "disabled"])
+def test_step_split_into_inner_and_auto_reset_is_step(mode):
+    """The loop's evaluation lanes step the envs themselves and call `auto_reset`: the same states."""
+    venv = VectorEnv(toy(), N, mode)
+    states, keys = venv.reset(jax.random.PRNGKey(0))
+    split_states, split_keys = states, keys
+    for _ in range(LIMIT + 2):
+        states, keys = venv.step(states, jnp.ones((N, 1)), keys)
+        inner = venv.inner(split_states)
+        stepped = jax.vmap(venv.env.step)(inner, jnp.ones((N, 1)))
+        split_states, split_keys = venv.auto_reset(stepped, split_keys, before=inner)
+        for a, b in zip(jax.tree.leaves((states, keys)), jax.tree.leaves((split_states, split_keys))):
+            np.testing.assert_array_equal(a, b)
+    if mode == "next_step":
+        with pytest.raises(ValueError, match="needs before="):
+            venv.auto_reset(stepped, split_keys)
+
+
 def test_unknown_mode_names_the_valid_ones():
     with pytest.raises(ValueError, match="valid: same_step, next_step, disabled"):
         VectorEnv(toy(), N, "sometimes")
