@@ -37,6 +37,7 @@ from opac2_jax.algos import Algorithm
 from opac2_jax.networks import pad_observations
 from opac2_jax.training.evaluation import (deterministic_lanes, episode_metrics, episode_start, lane_actions,
                                            lane_record, validation_td)
+from opac2_jax.training import members as member_axis
 
 MAX_SLOTS = 8  # past this, more evaluations in flight would cost more lanes in every call than draining
 
@@ -224,7 +225,7 @@ class BlockLanes:
     def _parts(self, tree: Any) -> list[Any]:
         if not self.packed:  # a single task's block is every member
             return [tree]
-        return [jax.tree.map(lambda x, s=s, e=e: x[s:e], tree) for s, e in self.member_slices]
+        return [member_axis.rows(tree, s, e) for s, e in self.member_slices]
 
     def _slots(self, evals: Any) -> tuple[Slots, ...]:
         return tuple(evals) if self.packed else (evals,)
@@ -253,7 +254,7 @@ class BlockLanes:
     def collect(self, evals: Any, clock: Clock) -> tuple[Clock, jax.Array, dict]:
         """`Lanes.collect` of every block, the metrics in member order."""
         out = [lanes.collect(sl, clock) for lanes, sl in zip(self.blocks, self._slots(evals))]
-        return out[0][0], out[0][1], {k: jnp.concatenate([o[2][k] for o in out]) for k in out[0][2]}
+        return out[0][0], out[0][1], member_axis.concat([o[2] for o in out])
 
     def drain(self, evals: Any, clock: Clock, steps: jax.Array) -> tuple[Any, Clock]:
         """`Lanes.drain` of every block (each block's lanes in their own env calls)."""

@@ -29,6 +29,7 @@ from envs_mjx.env import Env
 from opac2_jax import buffer as buffer_lib
 from opac2_jax.algos import Algorithm
 from opac2_jax.networks import pad_observations
+from opac2_jax.training import members as member_axis
 
 
 def discounted_returns(rewards: jax.Array, terminated: jax.Array, gamma: jax.Array) -> jax.Array:
@@ -167,16 +168,12 @@ class PackedEvaluator:
     def __init__(self, blocks: Sequence[Any], algo: Algorithm, episodes: int, q_error_horizon: int,
                  batch_size: int):
         width = max(b.env.observation_size for b in blocks)
-        self.parts = []
-        start = 0
-        for b in blocks:
-            self.parts.append((start, start + b.num_members,
-                               Evaluator(b.env, algo, episodes, q_error_horizon, batch_size, obs_width=width)))
-            start += b.num_members
+        slices = member_axis.block_slices([b.num_members for b in blocks])
+        self.parts = [(start, stop, Evaluator(b.env, algo, episodes, q_error_horizon, batch_size, obs_width=width))
+                      for (start, stop), b in zip(slices, blocks)]
         self.evaluate = jax.jit(self._evaluate)
 
     def _evaluate(self, train: Any, val_buffer: Any, keys: jax.Array) -> dict[str, jax.Array]:
-        rows = lambda tree, s, e: jax.tree.map(lambda x: x[s:e], tree)  # noqa: E731
-        outs = [jax.vmap(ev._member)(rows(train, s, e), rows(val_buffer, s, e), keys[s:e])
-                for s, e, ev in self.parts]
-        return {k: jnp.concatenate([o[k] for o in outs]) for k in outs[0]}
+        rows = member_axis.rows
+        return member_axis.concat([jax.vmap(ev._member)(rows(train, s, e), rows(val_buffer, s, e), keys[s:e])
+                                   for s, e, ev in self.parts])

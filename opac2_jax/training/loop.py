@@ -36,6 +36,7 @@ from opac2_jax import networks
 from opac2_jax.algos import Algorithm
 from opac2_jax.algos.common import reset_keeping_alpha
 from opac2_jax.training import eval_lanes
+from opac2_jax.training import members as member_axis
 
 
 @struct.dataclass
@@ -123,14 +124,6 @@ class EnvView(NamedTuple):
     overflow: jax.Array | None  # the physics engine's buffer overflow flag; None where no env has one
 
 
-def _rows(tree: Any, start: int, stop: int) -> Any:
-    return jax.tree.map(lambda x: x[start:stop], tree)
-
-
-def _concat(trees: Sequence[Any]) -> Any:
-    return jax.tree.map(lambda *xs: jnp.concatenate(xs), *trees)
-
-
 class Trainer:
     """Builds the jitted programs of one run: init and the iterations (with their evaluation lanes
     when `spec.eval_slots` > 0; `lanes` then drives them between calls).
@@ -157,10 +150,7 @@ class Trainer:
         self.obs_width = max(b.env.observation_size for b in self.blocks)
         self.action_size = self.blocks[0].env.action_size
         self.venvs = tuple(VectorEnv(b.env, spec.num_envs) for b in self.blocks)
-        bounds = [0]
-        for b in self.blocks:
-            bounds.append(bounds[-1] + b.num_members)
-        self.member_slices = tuple(zip(bounds[:-1], bounds[1:]))  # [start, stop) of each block
+        self.member_slices = member_axis.block_slices([b.num_members for b in self.blocks])  # [start, stop) of each block
         self.env, self.venv = self.blocks[0].env, self.venvs[0]
         self.lanes = (eval_lanes.BlockLanes([eval_lanes.Lanes(b.env, algo, spec.eval_slots, spec.eval_episodes,
                                                               spec.q_error_horizon, spec.batch_size, self.obs_width)
@@ -203,9 +193,9 @@ class Trainer:
         if not self.packed:
             members = jax.vmap(lambda k, hp: self._init_member(0, k, hp))(keys, hparams)
         else:
-            parts = [jax.vmap(lambda k, hp, j=j: self._init_member(j, k, hp))(keys[s:e], _rows(hparams, s, e))
+            parts = [jax.vmap(lambda k, hp, j=j: self._init_member(j, k, hp))(keys[s:e], member_axis.rows(hparams, s, e))
                      for j, (s, e) in enumerate(self.member_slices)]
-            members = _concat([p.replace(env=None) for p in parts]).replace(env=tuple(p.env for p in parts))
+            members = member_axis.concat([p.replace(env=None) for p in parts]).replace(env=tuple(p.env for p in parts))
         clock = None
         if self.lanes is not None:
             members = members.replace(evals=self.lanes.init(members.train, members.val_buffer))
@@ -363,9 +353,9 @@ class Trainer:
             if not self.packed:
                 return jax.vmap(self.algo.reset_networks)(t, keys)
             # Each block's fresh learners come from the program's own init (true fan-in, widened).
-            return _concat([
+            return member_axis.concat([
                 jax.vmap(lambda ts, k, j=j: reset_keeping_alpha(
-                    lambda key, *_: self.fresh_train(j, key, ts.hparams), ts, k))(_rows(t, s, e), keys[s:e])
+                    lambda key, *_: self.fresh_train(j, key, ts.hparams), ts, k))(member_axis.rows(t, s, e), keys[s:e])
                 for j, (s, e) in enumerate(self.member_slices)])
 
         train = jax.lax.cond(due, reset, lambda t: t, members.train)
