@@ -37,6 +37,7 @@ from opac2_jax.algos import Algorithm
 from opac2_jax.networks import pad_observations
 from opac2_jax.training.evaluation import (deterministic_lanes, episode_metrics, episode_start, lane_actions,
                                            lane_record, validation_td)
+from opac2_jax.training import batch_axes
 from opac2_jax.training import members as member_axis
 
 MAX_SLOTS = 8  # past this, more evaluations in flight would cost more lanes in every call than draining
@@ -80,11 +81,9 @@ def joint_step(env: Env, states: State, actions: jax.Array, lane_states: State,
     """One vmapped env.step over the training envs ([n]) and the evaluation lanes ([members, slots,
     lanes]), concatenated; returns both parts, the lanes in their own shape."""
     n, lead = actions.shape[0], lanes_actions.shape[:3]
-    flat = lambda x: x.reshape((-1,) + x.shape[3:])  # noqa: E731
-    both = jax.tree.map(lambda a, b: jnp.concatenate([a, flat(b)]), states, lane_states)
-    stepped = jax.vmap(env.step)(both, jnp.concatenate([actions, flat(lanes_actions)]))
-    return (jax.tree.map(lambda x: x[:n], stepped),
-            jax.tree.map(lambda x: x[n:].reshape(lead + x.shape[1:]), stepped))
+    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), states, batch_axes.fold(lane_states, lead))
+    stepped = jax.vmap(env.step)(both, jnp.concatenate([actions, batch_axes.fold(lanes_actions, lead)]))
+    return jax.tree.map(lambda x: x[:n], stepped), batch_axes.unfold(jax.tree.map(lambda x: x[n:], stepped), lead)
 
 
 class Lanes:
@@ -201,9 +200,8 @@ class Lanes:
             sl, ck = carry
             lanes_actions, q = self.act(sl, ck)
             lead = lanes_actions.shape[:3]
-            flat = lambda x: x.reshape((-1,) + x.shape[3:])  # noqa: E731
-            nxt = jax.vmap(self.env.step)(jax.tree.map(flat, sl.env), flat(lanes_actions))
-            nxt = jax.tree.map(lambda x: x.reshape(lead + x.shape[1:]), nxt)
+            nxt = jax.vmap(self.env.step)(batch_axes.fold(sl.env, lead), batch_axes.fold(lanes_actions, lead))
+            nxt = batch_axes.unfold(nxt, lead)
             return self.record(sl, ck, nxt, q), self.advance(ck)
 
         return jax.lax.fori_loop(0, steps, body, (slots, clock))

@@ -35,7 +35,7 @@ from opac2_jax import buffer as buffer_lib
 from opac2_jax import networks
 from opac2_jax.algos import Algorithm
 from opac2_jax.algos.common import reset_keeping_alpha
-from opac2_jax.training import eval_lanes
+from opac2_jax.training import batch_axes, eval_lanes
 from opac2_jax.training import members as member_axis
 
 
@@ -122,6 +122,12 @@ class EnvView(NamedTuple):
     truncated: jax.Array
     goal_met: jax.Array
     overflow: jax.Array | None  # the physics engine's buffer overflow flag; None where no env has one
+    exception: jax.Array  # 1 on a step the physics refused (metrics["cost_exception"]; 0 where an env has none)
+
+
+def _exception(env: State) -> jax.Array:
+    """The envs' refused-step flag (envs_mjx's `cost_exception`); zeros for an env without one (the toy env)."""
+    return env.metrics.get("cost_exception", jnp.zeros_like(env.reward))
 
 
 class Trainer:
@@ -208,7 +214,7 @@ class Trainer:
         """The loop's view of the members' env states (see EnvView)."""
         if not self.packed:
             return EnvView(env.obs, env.info["final_obs"], env.reward, env.cost, env.done, env.truncated,
-                           env.metrics["goal_met"], env.metrics.get("physics_overflow"))
+                           env.metrics["goal_met"], env.metrics.get("physics_overflow"), _exception(env))
         pad = lambda x: networks.pad_observations(x, self.obs_width)  # noqa: E731
         cat = lambda f: jnp.concatenate([f(st) for st in env])  # noqa: E731
         has_overflow = any("physics_overflow" in st.metrics for st in env)
@@ -217,7 +223,7 @@ class Trainer:
             reward=cat(lambda st: st.reward), cost=cat(lambda st: st.cost), done=cat(lambda st: st.done),
             truncated=cat(lambda st: st.truncated), goal_met=cat(lambda st: st.metrics["goal_met"]),
             overflow=cat(lambda st: st.metrics.get("physics_overflow", jnp.zeros_like(st.reward)))
-            if has_overflow else None)
+            if has_overflow else None, exception=cat(_exception))
 
     def _step_envs(self, env: State | tuple[State, ...], actions: jax.Array, reset_keys: jax.Array,
                    evals: Any = None, clock: Any = None) -> tuple[State | tuple[State, ...], jax.Array, Any]:
@@ -225,17 +231,17 @@ class Trainer:
         evaluation lanes (when there are any) in the same call; returns the envs, the reset keys
         and the evaluation slots."""
         def step(j: int, states: State, acts: jax.Array, keys: jax.Array, slots: Any) -> tuple[State, jax.Array, Any]:
-            num_members = acts.shape[0]
-            flat = lambda x: x.reshape((num_members * self.spec.num_envs,) + x.shape[2:])  # noqa: E731
-            unflat = lambda x: x.reshape((num_members, self.spec.num_envs) + x.shape[1:])  # noqa: E731
+            lead = acts.shape[:2]  # [members, envs]
+            flat = lambda x: batch_axes.fold(x, lead)  # noqa: E731
+            unflat = lambda x: batch_axes.unfold(x, lead)  # noqa: E731
             venv = self.venvs[j]
             if self.lanes is None:
-                states, keys = venv.step(jax.tree.map(flat, states), flat(acts), flat(keys))
+                states, keys = venv.step(flat(states), flat(acts), flat(keys))
             else:
-                inner = venv.inner(jax.tree.map(flat, states))
+                inner = venv.inner(flat(states))
                 stepped, slots = self.lanes.blocks[j].step_along(inner, flat(acts), slots, clock)
                 states, keys = venv.auto_reset(stepped, flat(keys))
-            return jax.tree.map(unflat, states), unflat(keys), slots
+            return unflat(states), unflat(keys), slots
 
         if not self.packed:
             return step(0, env, actions, reset_keys, evals)
@@ -274,6 +280,7 @@ class Trainer:
             "reward": (endf * (inc - beta * cost)).sum(-1),
             "goals": (endf * goals).sum(-1),
             "length": (endf * length).sum(-1),
+            "exceptions": (endf * view.exception).sum(-1),  # a refused step ends its episode: one at most
         }
         keep = 1.0 - endf
         new = members.replace(env=states, reset_keys=reset_keys, evals=evals, ep_incentive=inc * keep, ep_cost=cost * keep,
@@ -430,7 +437,7 @@ class Trainer:
         return jax.lax.fori_loop(0, count, body, (state, rows))
 
 
-EPISODE_KEYS = ("episodes", "incentive", "cost", "reward", "goals", "length")
+EPISODE_KEYS = ("episodes", "incentive", "cost", "reward", "goals", "length", "exceptions")
 
 
 def summarize(per_iter: dict, xp: ModuleType = jnp) -> dict:

@@ -156,8 +156,8 @@ def main(argv: list[str] | None = None) -> dict:
               "device": str(dev), "device_kind": getattr(dev, "device_kind", ""), "backend": jax.default_backend(),
               "jax": jax.__version__, "host": platform.node(), "cpu_count": os.cpu_count(),
               "date": time.strftime("%Y-%m-%d %H:%M"), "env": a.env, "steps": a.steps, "runs": []}
-    env = envs_mjx.make(a.env)
     for n in (int(s) for s in a.sizes.split(",")):
+        env = envs_mjx.make(a.env, nworld=n)  # MuJoCo Warp sizes its shared contact pool for the n worlds
         acts = np.random.default_rng(n).uniform(-1, 1, (a.steps, n, env.action_size)).astype(np.float32)
         run = {"num_envs": n}
         if "scan" in direct:

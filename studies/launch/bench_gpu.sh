@@ -2,10 +2,20 @@
 # The GPU measurements of the env and trainer studies, in parts run in the order given, each capped
 # so a slow one cannot take the others' time. JSONs and logs go to $OUT (copy them under results/).
 #   usage: OUT=DIR bash studies/launch/bench_gpu.sh [part...]
-#   parts: trainer updates loop goal2 rest stability-episodes fidelity (default: goal2; goal2 takes up
-#   to 540 s at the default GOAL2_CAP and rest up to 300 s).
-#   updates: the update alone, OPAC², SAC and TD3 with 5 members at fp32 and TF32, beside the anchor
-#   update (ANCHOR=path of anchor_update.py) in the same job.
+#   parts: smoke engines trainer updates loop goal2 rest stability-episodes fidelity throughput (default: goal2;
+#   goal2 takes up to 540 s at the default GOAL2_CAP and rest up to 300 s).
+#   smoke: first on every GPU host (studies/trainer/gpu_smoke.py): the README's command, a packed
+#   two-task program, a --matmul-precision tf32 run and a kill-and-resume, SMOKE_STEPS (20000) env
+#   steps per member each, with the host's defaults, inside SMOKE_DEADLINE (420) s; one row each in
+#   $OUT/gpu_smoke.json; exits 1 if a row failed, else records the pass for this commit
+#   ($SMOKE_MARKER, runs/gpu_smoke_passed.json), which `run_gpu.sh start` and the throughput part
+#   require (SKIP_SMOKE=1 starts them anyway). Then, whatever the rows gave, what the env's
+#   refused-step check costs under the host's engine (studies/envs/exception_cost.py, PointGoal2 and
+#   CarGoal2 at EXC_ENVS (1280) envs, inside EXC_CAP (100) s, each env's row written as it ends):
+#   $OUT/exception_cost_gpu.json.
+#   updates: the update alone, OPAC², SAC and TD3 at 5 and UPDATE_BIG (80) members, fp32 and TF32,
+#   each traced once for its kernels (studies/trainer/update_profile.py), beside the anchor update
+#   (ANCHOR=path of anchor_update.py) in the same job: $OUT/update_profile.json, inside UPDATE_CAP (480) s.
 #   loop: train.py's loop profiled (studies/trainer/loop_profile.py) on LOOP_ENV (PointPush2) with
 #   LOOP_ALGOS (opac2) at LOOP_ENVS (256) envs x 5 members; with BASE=DIR, a folder holding another
 #   version's opac2_jax and envs_mjx, the same study runs against that version first.
@@ -15,6 +25,15 @@
 #   until STAB_BUDGET s (default 500) and writes each finished block to $OUT/stability_blocks.jsonl.
 #   File them into the record with
 #   `python -m studies.envs.stability_collect --blocks $OUT/stability_blocks.jsonl` before the next run.
+#   engines: train.py's loop under each engine, one process after another on one card: OPAC²,
+#   5 seeds x ENGINE_ENVS (256) envs, ENGINE_CHUNKS (3) chunks of 39 iterations (29,952 env steps per
+#   member, whole chunks, so the programs of ENGINE_PHASE=warm are those of the timed runs), the
+#   host's eval mode, one evaluation at the end. ENGINE_RUNS (PointButton2:jax PointButton2:warp
+#   CarGoal2:warp DoggoGoal2:warp) lists env:impl pairs. ENGINE_PHASE=warm runs one chunk of each
+#   side by side from an empty cache (their cold compiles, and the cache the timed runs load);
+#   ENGINE_PHASE=time (the default) runs them in turn. The cache is OPAC2_JAX_CACHE_DIR (default
+#   /tmp/opac2_xla_engines). Writes $OUT/engines_<phase>.json (studies.trainer.engine_loop) and
+#   $OUT/engines_<phase>.tgz.
 #   throughput: what a GPU-minute buys. (1) The update alone (OPAC²) at UPDATE_MEMBERS (5,10,20,40,80,160;
 #   empty: skip) members at UPDATE_PRECISIONS (highest,tf32,bf16), the precisions of one size compiled
 #   side by side, no new size past UPDATE_BUDGET s (120). (2) OPAC² on THROUGHPUT_ENVS (PointGoal2
@@ -40,17 +59,31 @@ PARTS=${*:-goal2}
 STAB_ENVS=${STAB_ENVS:-DoggoGoal2 DoggoButton2 DoggoPush2 CarGoal2 CarButton2 CarPush2}
 for part in $PARTS; do
   case $part in
+    smoke)  # the GPU's defaults on the runs a user starts, before any long run (usage above)
+      timeout $(( ${SMOKE_DEADLINE:-420} + 60 )) python3 -m studies.trainer.gpu_smoke --out "$OUT/gpu_smoke.json" \
+        --steps ${SMOKE_STEPS:-20000} --deadline ${SMOKE_DEADLINE:-420} --passed-marker "$SMOKE_MARKER" \
+        2>&1 | tee "$OUT/gpu_smoke.log" | grep -v "^\$ \|import warp\|Module \|^Warp "
+      rc=${PIPESTATUS[0]}; echo "smoke rc $rc"
+      tar czf "$OUT/gpu_smoke_runs.tgz" --exclude=checkpoints -C runs gpu_smoke 2>/dev/null
+      timeout ${EXC_CAP:-100} python3 -m studies.envs.exception_cost --impl auto --envs PointGoal2,CarGoal2 \
+        --num-envs ${EXC_ENVS:-1280} --steps 20 --repeats 7 --out "$OUT/exception_cost_gpu.json" \
+        > "$OUT/exception_cost.log" 2>&1
+      echo "exception cost rc $?"; grep "ms/step" "$OUT/exception_cost.log"
+      [ $rc = 0 ] || exit 1 ;;
     trainer)  # the sharded path on one device vs the plain one (64 envs x 5 members)
       timeout 330 python3 -m studies.trainer.benchmark --gpu --update-members 1 --updates 100 --num-envs 64 \
         --members 5 --iterations 50 --sharding-overhead --out "$OUT/trainer_gpu_sharding.json" > "$OUT/trainer.log" 2>&1
       echo "trainer rc $?"; tail -n 12 "$OUT/trainer.log" ;;
-    updates)  # the update alone at both precisions, and the anchor in the same job
+    updates)  # the update alone at 5 and UPDATE_BIG members, fp32 and TF32, traced, one job
       for prec in highest default; do
-        [ -n "${ANCHOR:-}" ] && JAX_DEFAULT_MATMUL_PRECISION=$prec timeout 120 python3 "$ANCHOR" 1 5 > "$OUT/anchor_$prec.jsonl"
-        timeout 240 python3 -m studies.trainer.update_profile --algos opac2,sac,td3 --members 5 --updates 500 \
-          --precision $prec --label "5 members, $prec" --out "$OUT/update_profile_$prec.json" > "$OUT/updates_$prec.log" 2>&1
-        echo "updates $prec rc $?"; cat "$OUT/anchor_$prec.jsonl" 2>/dev/null; tail -n 3 "$OUT/updates_$prec.log"
-      done ;;
+        [ -n "${ANCHOR:-}" ] && JAX_DEFAULT_MATMUL_PRECISION=$prec timeout 60 python3 "$ANCHOR" 1 5 > "$OUT/anchor_$prec.jsonl"
+        cat "$OUT/anchor_$prec.jsonl" 2>/dev/null
+      done
+      timeout ${UPDATE_CAP:-480} python3 -m studies.trainer.update_profile --algos opac2,sac,td3 \
+        --members 5,${UPDATE_BIG:-80} --updates 300 --precision highest,tf32 \
+        --budget-s ${UPDATE_BUDGET:-360} --trace /tmp/update_trace --label "5 and ${UPDATE_BIG:-80} members" \
+        --out "$OUT/update_profile.json" > "$OUT/update_profile.log" 2>&1
+      echo "updates rc $?"; tail -n 14 "$OUT/update_profile.log" ;;
     loop)  # where an iteration of the real loop goes, this version and (BASE) another one
       args="--env ${LOOP_ENV:-PointPush2} --algos ${LOOP_ALGOS:-opac2} --members 5 --num-envs ${LOOP_ENVS:-256}"
       if [ -n "${BASE:-}" ]; then
@@ -98,7 +131,17 @@ for part in $PARTS; do
       timeout 560 python3 -m studies.envs.fidelity_robots --layouts 3 --steps 1000 --out "$OUT/fidelity_gpu.json" \
         > "$OUT/fidelity.log" 2>&1
       echo "fidelity rc $?"; tail -n 10 "$OUT/fidelity.log" ;;
+    engines)  # the loop's speed under each engine (usage above)
+      require_smoke || exit 3
+      export OPAC2_JAX_CACHE_DIR=${OPAC2_JAX_CACHE_DIR:-/tmp/opac2_xla_engines}
+      phase=${ENGINE_PHASE:-time}
+      timeout ${ENGINE_CAP:-560} python3 -m studies.trainer.engine_loop --phase $phase --runs "${ENGINE_RUNS:-PointButton2:jax PointButton2:warp CarGoal2:warp DoggoGoal2:warp}" \
+        --num-envs ${ENGINE_ENVS:-256} --chunks ${ENGINE_CHUNKS:-3} --root runs/engines --deadline ${ENGINE_DEADLINE:-540} \
+        --out "$OUT/engines_$phase.json" 2>&1 | tee "$OUT/engines_$phase.log" | grep -v "^Module \|^Warp "
+      echo "engines $phase rc ${PIPESTATUS[0]}"
+      tar czf "$OUT/engines_$phase.tgz" --exclude=checkpoints -C runs engines ;;
     throughput)  # the update alone by members and precision, then the Point tasks serial and packed (usage above)
+      [ "${THROUGHPUT_DRY:-0}" = 1 ] || require_smoke || exit 3
       t_end=$(( $(date +%s) + ${THROUGHPUT_DEADLINE:-570} )); dry=${THROUGHPUT_DRY:-0}
       members=${UPDATE_MEMBERS-5,10,20,40,80,160}
       if [ -n "$members" ]; then
@@ -146,6 +189,6 @@ for part in $PARTS; do
         --out "$OUT/throughput_runs.json"
       echo "throughput summary rc $?"
       tar czf "$OUT/throughput_runs.tgz" --exclude=checkpoints -C runs throughput ;;
-    *) echo "unknown part $part (parts: trainer updates loop goal2 rest stability-episodes fidelity throughput)" >&2; exit 2 ;;
+    *) echo "unknown part $part (parts: smoke engines trainer updates loop goal2 rest stability-episodes fidelity throughput)" >&2; exit 2 ;;
   esac
 done

@@ -19,3 +19,23 @@ recorded_engine() {
     "import json, sys; print(','.join(sorted({str(json.load(open(p)).get('engine') or 'not recorded') for p in sys.argv[1:]})))" \
     | grep . || echo "?"
 }
+
+# The smoke job's record of a pass on this host (`bench_gpu.sh smoke` writes it).
+SMOKE_MARKER=${SMOKE_MARKER:-runs/gpu_smoke_passed.json}
+
+# this_commit: the commit of the tree here: the .commit file a copied tree carries (its .git, if any,
+# may be another commit's), else git's HEAD.
+this_commit() { cat .commit 2>/dev/null || git rev-parse HEAD 2>/dev/null || echo unknown; }
+
+# require_smoke: return 0 where the smoke job passed on this host at this commit, else say why and
+# return 1. SKIP_SMOKE=1 (for the brave) starts long runs without it.
+require_smoke() {
+  [ "${SKIP_SMOKE:-0}" = 1 ] && { echo "SKIP_SMOKE=1: starting without a smoke pass at this commit"; return 0; }
+  local want; want=$(this_commit)
+  if [ -f "$SMOKE_MARKER" ] && python3 -c "import json, sys; sys.exit(json.load(open('$SMOKE_MARKER'))['commit'] != '$want')"; then
+    return 0
+  fi
+  echo "refusing to start long runs: the GPU smoke job has not passed on this host at commit ${want:0:7}." >&2
+  echo "run it first: OUT=DIR bash studies/launch/bench_gpu.sh smoke   (or SKIP_SMOKE=1 to start anyway)" >&2
+  return 1
+}

@@ -10,7 +10,8 @@
 # (results/README.md), so SERIAL=1 runs the algorithms in turn and finishes the first one soonest.
 # The runs take the default physics engine (impl=auto: Warp on a CUDA GPU where warp-lang imports)
 # unless the flags name one (--physics impl=jax); `start` says which one auto picks here, `wait`
-# which one each run recorded.
+# which one each run recorded. `start` refuses (exit 3) where the smoke job (`bench_gpu.sh smoke`)
+# has not passed on this host at this commit; SKIP_SMOKE=1 starts anyway.
 set -uo pipefail
 MODE=$1; ENV=$2; shift 2
 . "$(dirname "$0")/engine.sh"
@@ -19,9 +20,10 @@ ALGOS=${ALGOS:-opac2 sac td3}
 N_ALGOS=$(echo $ALGOS | wc -w)
 run_dir() { echo "$ROOT/$1${TAG:+_$TAG}"; }  # one algorithm's run folder
 if [ "$MODE" = start ]; then
+  require_smoke || exit 3
   STEPS=$1; NENVS=$2; shift 2
   export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 JAX_DEFAULT_MATMUL_PRECISION=highest PYTHONUNBUFFERED=1
-  COMMIT=$(git rev-parse --short HEAD 2>/dev/null || cat .commit 2>/dev/null || echo unknown)
+  COMMIT=$(this_commit | cut -c1-7)
   CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader | head -n 1)
   say_engine  # before the runs take their share of the card
   SCRIPT=""

@@ -45,36 +45,39 @@ def _lanes_metrics(trainer, state, keys, label):
     return {k: np.asarray(v[:, 1]) for k, v in metrics.items()}
 
 
-@pytest.mark.parametrize("name", ["sac", "td3"])
-def test_lanes_give_the_separate_evaluators_metrics(name):
-    algo = ALGORITHMS[name]
-    env = ToyPointGoal(episode_length=LENGTH)
-    trainer = Trainer(env, algo, algo.Config(hidden=(16, 16)), SPEC)
-    state = trainer.init(jax.random.split(jax.random.PRNGKey(1), 2), _hparams(algo, 2))
+def lanes_and_evaluator(algo, tasks, seed: int) -> tuple[dict, dict]:
+    """The lanes' metrics of a trained snapshot and the separate evaluator's of the same snapshot and
+    keys. `tasks`: one env (its 2 members) or [(env, members), ...], a packed program."""
+    packed = isinstance(tasks, list)
+    trainer = Trainer([TaskBlock(env, n) for env, n in tasks] if packed else tasks, algo,
+                      algo.Config(hidden=(16, 16)), SPEC)
+    members = sum(n for _, n in tasks) if packed else 2
+    state = trainer.init(jax.random.split(jax.random.PRNGKey(seed), members), _hparams(algo, members))
     state, _ = trainer.chunk(state)  # past the start of the updates: a trained snapshot
-    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+    keys = jax.random.split(jax.random.PRNGKey(seed + 6), members)
     snapshot = _copy((state.members.train, state.members.val_buffer))
     got = _lanes_metrics(trainer, state, keys, label=20)
-    want = Evaluator(env, algo, SPEC.eval_episodes, SPEC.q_error_horizon, SPEC.batch_size).evaluate(*snapshot, keys)
+    ev = SPEC.eval_episodes, SPEC.q_error_horizon, SPEC.batch_size
+    evaluator = PackedEvaluator(trainer.blocks, algo, *ev) if packed else Evaluator(tasks, algo, *ev)
+    return got, {k: np.asarray(v) for k, v in evaluator.evaluate(*snapshot, keys).items()}
+
+
+def assert_same_metrics(got: dict, want: dict, rtol: float = 1e-5, atol: float = 1e-6) -> None:
     assert set(got) == set(want)
     for k, v in want.items():
-        np.testing.assert_allclose(got[k], np.asarray(v), rtol=1e-5, atol=1e-6, err_msg=k)
+        np.testing.assert_allclose(got[k], v, rtol=rtol, atol=atol, err_msg=k)
+
+
+@pytest.mark.parametrize("name", ["sac", "td3"])
+def test_lanes_give_the_separate_evaluators_metrics(name):
+    got, want = lanes_and_evaluator(ALGORITHMS[name], ToyPointGoal(episode_length=LENGTH), seed=1)
+    assert_same_metrics(got, want)
     assert np.all(np.isfinite(got["diag/td_val_var"]))  # the snapshot's validation buffer was filled
 
 
 def test_packed_lanes_give_each_tasks_metrics():
-    algo = ALGORITHMS["sac"]
     narrow, wide = ToyPointGoal(episode_length=LENGTH), ToyPointGoal(episode_length=LENGTH, extra_obs=2)
-    trainer = Trainer([TaskBlock(narrow, 2), TaskBlock(wide, 1)], algo, algo.Config(hidden=(16, 16)), SPEC)
-    state = trainer.init(jax.random.split(jax.random.PRNGKey(2), 3), _hparams(algo, 3))
-    state, _ = trainer.chunk(state)
-    keys = jax.random.split(jax.random.PRNGKey(8), 3)
-    snapshot = _copy((state.members.train, state.members.val_buffer))
-    got = _lanes_metrics(trainer, state, keys, label=20)
-    want = PackedEvaluator(trainer.blocks, algo, SPEC.eval_episodes, SPEC.q_error_horizon,
-                           SPEC.batch_size).evaluate(*snapshot, keys)
-    for k, v in want.items():
-        np.testing.assert_allclose(got[k], np.asarray(v), rtol=1e-5, atol=1e-6, err_msg=k)
+    assert_same_metrics(*lanes_and_evaluator(ALGORITHMS["sac"], [(narrow, 2), (wide, 1)], seed=2))
 
 
 def test_lanes_leave_training_as_it_is():
