@@ -70,16 +70,19 @@ def make_run(
     n_evals: int = 6,
     step_size: int = 1000,
     fmt: str = "jsonl",
+    total_steps: int | None = None,
+    config_extra: dict | None = None,
 ) -> Path:
-    """Write one run directory ``root/<algo>_<env>[_b0]`` and return its path."""
+    """Write one run directory ``root/<algo>_<env>[_b0]`` and return its path; ``total_steps`` (default
+    ``n_evals * step_size``, a finished run) larger than that makes a run cut short."""
     run = root / (f"{algo}_{env}" + ("_b0" if beta == 0 else ""))
     (run / "members").mkdir(parents=True)
     members = [
         {"index": k, "seed": s, "label": f"seed={s} beta={beta:g}", "hparams": {"beta": beta, "lr": 3e-4}}
         for k, s in enumerate(seeds)
     ]
-    config = {"algo": algo, "env": env, "total_steps": n_evals * step_size, "num_envs": 4, "variant": "default",
-              "entropy": "bonus", "num_q": None, "members": members}
+    config = {"algo": algo, "env": env, "total_steps": total_steps or n_evals * step_size, "num_envs": 4,
+              "variant": "default", "entropy": "bonus", "num_q": None, "members": members, **(config_extra or {})}
     (run / "config.json").write_text(json.dumps(config))
     writer = _write_jsonl if fmt == "jsonl" else _write_csv
     for k, s in enumerate(seeds):
@@ -89,6 +92,17 @@ def make_run(
         writer(member_dir / f"eval.{fmt}", [eval_record(t * step_size, t, s, bias, beta) for t in ts])
         writer(member_dir / f"metrics.{fmt}", [train_record(t * step_size, t, s, bias) for t in ts])
     return run
+
+
+def write_provenance(run: Path, commit: str, card: str, timing: dict | None = None,
+                     exit_line: str | None = None) -> None:
+    """The files the GPU launcher adds beside a run: commit.txt, card.txt, timing.json, and a train.log
+    ending in the launcher's exit line where one is given."""
+    (run / "commit.txt").write_text(commit + "\n")
+    (run / "card.txt").write_text(card + "\n")
+    if timing is not None:
+        (run / "timing.json").write_text(json.dumps(timing))
+    (run / "train.log").write_text("done: the run's console\n" + (exit_line + "\n" if exit_line else ""))
 
 
 def make_suite(root: Path, fmt: str = "jsonl") -> list[Path]:

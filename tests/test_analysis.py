@@ -329,7 +329,8 @@ def test_module_cli_exit_code_and_no_jax_import(tmp_path: Path) -> None:
                           cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "no such directory" in proc.stderr
-    check = ("import sys, opac2_jax.report.load, opac2_jax.report.stats, opac2_jax.report.tables, opac2_jax.report.plot; "
+    check = ("import sys, opac2_jax.analysis, opac2_jax.report.load, opac2_jax.report.stats, opac2_jax.report.tables, "
+             "opac2_jax.report.ledger, opac2_jax.report.plot; "
              "bad = sorted(m for m in sys.modules if m == 'jax' or m.startswith('jax.')); print(bad); sys.exit(bool(bad))")
     proc = subprocess.run([sys.executable, "-c", check], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, f"analysis/plot must not import jax (via opac2_jax/__init__.py?): {proc.stdout}{proc.stderr}"
