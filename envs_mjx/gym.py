@@ -8,7 +8,9 @@
 
 `reward` is the incentive, as Safety Gym returns it (the dense progress term, clipped, plus the goal
 bonus); `cost` is Safety Gym's 0/1 indicator. `info` holds each raw cost term (`cost_hazards`,
-`cost_vases_contact`, ...), `goal_met` and `physics_overflow`, each with Gymnasium's `_<key>` mask.
+`cost_vases_contact`, ...), `goal_met`, `physics_overflow` and `cost_exception` (1 where MuJoCo
+would have refused the step: the episode ends with reward -10 and cost 0, as in Safety Gym;
+docs/fidelity.md section 12), each with Gymnasium's `_<key>` mask.
 `cost_in_info=True` gives Gymnasium's five values instead, with the cost in `info["cost"]` (what
 Gymnasium's wrappers, torchrl and skrl unpack).
 
@@ -117,11 +119,11 @@ def use_compilation_cache(path: Optional[str] = None) -> Optional[str]:
 
     A cache directory set before (`JAX_COMPILATION_CACHE_DIR`, `jax.config.update(...)`) is kept,
     and so is a cache turned off (`JAX_ENABLE_COMPILATION_CACHE=false`). Otherwise the folder is
-    train.py's (`opac2_jax.training.compile_cache`): `path` (a folder, or "off") as its
+    train.py's (`envs_mjx.compile_cache`): `path` (a folder, or "off") as its
     `--compile-cache`, else `$OPAC2_JAX_CACHE_DIR`, else `~/.cache/opac2-jax/xla`. Returns the
     directory in use, or None."""
     if jax.config.jax_enable_compilation_cache and not jax.config.jax_compilation_cache_dir:
-        from opac2_jax.training import compile_cache
+        from envs_mjx import compile_cache
 
         compile_cache.enable(compile_cache.AUTO if path is None else str(path))
     if not jax.config.jax_enable_compilation_cache:

@@ -13,7 +13,7 @@ from mujoco import mjx
 from envs_mjx import engine as engines
 from envs_mjx import layout as lay
 from envs_mjx import scene
-from envs_mjx.env import Env, State
+from envs_mjx.env import Env, State, select
 from envs_mjx.lidar import pseudo_lidar
 from envs_mjx.physics import Physics
 from envs_mjx.robots.base import Robot
@@ -21,6 +21,16 @@ from envs_mjx.tasks.base import LIDAR_BINS, LIDAR_MAX_DIST, Frame, Task
 
 REWARD_CLIP = 10.0
 REWARD_GOAL = 1.0
+REWARD_EXCEPTION = -10.0  # SG's reward_exception: the reward of a step MuJoCo refused
+MJMAXVAL = 1e10  # MuJoCo's mjMAXVAL: larger |ctrl|, |qpos|, |qvel| or |qacc| is a warning (an exception in SG)
+
+
+def refused(*arrays: jax.Array) -> jax.Array:
+    """Whether MuJoCo would flag any of the values (mju_isBad: NaN, or magnitude above mjMAXVAL).
+
+    Under mujoco_py every MuJoCo warning is a MujocoException, which SG turns into the end of the
+    episode; `inf` compares above the bound, NaN with nothing, hence the negated comparison."""
+    return jnp.any(jnp.stack([~jnp.all(jnp.abs(x) <= MJMAXVAL) for x in arrays]))
 
 
 def contacts_of(data) -> "mjx.Contact":
@@ -72,6 +82,8 @@ class NavigationEnv(Env):
         self.engine = engines.make_engine(self.physics.impl, self.mj_model,
                                           self.physics.naconmax * self.nworld, self.physics.njmax)
         self.model = self.engine.model
+        d0 = self.engine.template()  # MuJoCo's mj_resetData: qpos0, the rest empty (what a refused start becomes)
+        self._reset_data = self.engine.carried(d0.replace(qpos=jnp.asarray(self.mj_model.qpos0, d0.qpos.dtype)))
         self._robot_body = scene.body_id(self.mj_model, "robot")
         self._robot_mask, self._labels = self._contact_tables()
         self._sensors, self._sensor_kind = {}, {}
@@ -142,14 +154,19 @@ class NavigationEnv(Env):
         info = self.task.init_info(frame, layout)
         info.update(steps=jnp.int32(0), key=key)
         zero = jnp.float32(0.0)
-        metrics = {"goal_met": zero, "physics_overflow": zero, **{t: zero for t in self.task.cost_terms}}
+        metrics = {"goal_met": zero, "physics_overflow": zero, **{t: zero for t in self.task.cost_terms},
+                   "cost_exception": zero}
         return State(data=self.engine.carried(data), obs=self._obs(frame, info), reward=zero, cost=zero, done=zero, truncated=zero,
                      info=info, metrics=metrics)
 
     def step(self, state: State, action: jax.Array) -> State:
         info = dict(state.info)
-        ctrl = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)  # every ctrlrange is [-1, 1]
-        data = self.engine.full(state.data).replace(ctrl=ctrl)
+        # SG clips the action into each ctrlrange (every one is [-1, 1]) before MuJoCo sees it, so
+        # +-inf and huge actions become +-1; NaN survives the clip and MuJoCo refuses it (BADCTRL).
+        ctrl = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
+        start = self.engine.full(state.data)
+        bad_ctrl, bad_start = refused(ctrl), refused(start.qpos, start.qvel)
+        data = start.replace(ctrl=jnp.where(bad_ctrl, 0.0, ctrl))  # MuJoCo zeroes refused controls
         data = self.engine.substeps(data, self.physics.substeps, lambda d: self.task.before_substep(d, info))
         frame = self._frame(data)
 
@@ -166,10 +183,29 @@ class NavigationEnv(Env):
         steps = info.pop("steps") + 1
         info.update(steps=steps, key=key)
         metrics = {"goal_met": goal_met.astype(jnp.float32),
-                   "physics_overflow": self.engine.overflow(data).astype(jnp.float32), **costs}
-        return State(data=self.engine.carried(data), obs=self._obs(frame, info), reward=reward.astype(jnp.float32), cost=cost,
-                     done=failed.astype(jnp.float32),
-                     truncated=(steps >= self.episode_length).astype(jnp.float32), info=info, metrics=metrics)
+                   "physics_overflow": self.engine.overflow(data).astype(jnp.float32), **costs,
+                   "cost_exception": jnp.float32(0.0)}
+        stepped = State(data=self.engine.carried(data), obs=self._obs(frame, info), reward=reward.astype(jnp.float32),
+                        cost=cost, done=failed.astype(jnp.float32),
+                        truncated=(steps >= self.episode_length).astype(jnp.float32), info=info, metrics=metrics)
+        # The state checks of mj_step (BADQPOS / BADQVEL before a substep, BADQACC after its forward),
+        # made on the step's start state and on the state the substeps end in; a non-finite
+        # observation or reward can only come from such a state and is refused with it.
+        exception = (bad_ctrl | bad_start | refused(data.qpos, data.qvel, data.qacc)
+                     | refused(stepped.obs, stepped.reward))
+        return select(exception, self._exception(state, stepped, bad_start), stepped)
+
+    def _exception(self, start: State, stepped: State, bad_start: jax.Array) -> State:
+        """SG's MujocoException branch: the episode ends with reward_exception and cost_exception 1, no
+        other cost term, no goal. The physics and task state are the step's start (MuJoCo's reset data
+        where that start is itself refused), so nothing non-finite leaves the env."""
+        zero = jnp.zeros_like(stepped.reward)
+        metrics = {**{k: zero for k in stepped.metrics}, "cost_exception": jnp.ones_like(zero),
+                   "physics_overflow": stepped.metrics["physics_overflow"]}
+        data = select(bad_start, self._reset_data, start.data)
+        info = {**start.info, "steps": stepped.info["steps"], "key": stepped.info["key"]}
+        return stepped.replace(data=data, obs=start.obs, reward=jnp.full_like(zero, REWARD_EXCEPTION), cost=zero,
+                               done=jnp.ones_like(zero), info=info, metrics=metrics)
 
     # --- helpers -----------------------------------------------------------------------------
     def _frame(self, data) -> Frame:

@@ -6,7 +6,8 @@
 
 SB3's conventions, as its `DummyVecEnv` keeps them: `step` returns (obs, reward, done, infos) with
 `done` = terminated or truncated, one info dict per env holding `cost`, each raw cost term,
-`goal_met`, `physics_overflow`, `TimeLimit.truncated` (a time limit that is not a termination) and,
+`goal_met`, `physics_overflow`, `cost_exception`, `TimeLimit.truncated` (a time limit that is not
+a termination) and,
 where an episode ended, `terminal_observation` (its real last observation; `obs` is already the
 next episode's first). The vector env must use NumPy output and the `SAME_STEP` auto-reset (both
 `make_vec`'s defaults); its six-value and its five-value step are both read. `seed(s)` followed by

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Callable
+from typing import Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -17,12 +17,12 @@ class Robot:
     """A robot model and its Safety Gym conventions (root body `robot`, sensors on site `robot`)."""
 
     name: str
-    xml_path: pathlib.Path
     base_z: float  # root body height in the XML (layout z)
     original_timestep: float  # physics dt of the SG XML
-    original_substeps: int  # SG frameskip (always 10)
     # Writes layout xy and yaw into a copy of qpos0; qpos0 comes from the compiled model.
     place: Callable[[jax.Array, jax.Array, jax.Array], jax.Array]
+    xml_path: Optional[pathlib.Path] = None  # None: <name, lower case>.xml beside this module
+    original_substeps: int = 10  # SG frameskip (10 for every robot)
     sensors: tuple[str, ...] = BASE_SENSORS  # observed sensors (name == obs key); SG's transforms are
     # applied by sensor type: hinge jointpos -> (sin, cos), ballquat -> 3x3 rotation matrix, row-major
     keepout: float = 0.4  # SG robot_keepout, never overridden
@@ -35,6 +35,10 @@ class Robot:
     # pairs of iterations / ls_iterations / condim / max_geom_pairs; () = physics.SOLVER_DEFAULTS
     # (Newton 2/4, condim 3, no broadphase cull).
     solver: tuple[tuple[str, int], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.xml_path is None:  # every robot's MJCF lies beside this module, named for it
+            object.__setattr__(self, "xml_path", pathlib.Path(__file__).with_name(f"{self.name.lower()}.xml"))
 
     @property
     def control_dt(self) -> float:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pathlib
-
 import jax
 
 from envs_mjx.robots.base import BASE_SENSORS, Robot, yaw_quat
@@ -18,10 +16,8 @@ WHEELS = ("left", "right")
 
 CAR = Robot(
     name="Car",
-    xml_path=pathlib.Path(__file__).with_name("car.xml"),
     base_z=0.1,
     original_timestep=0.004,
-    original_substeps=10,
     place=place_free,
     sensors=BASE_SENSORS + ("ballangvel_rear", "ballquat_rear"),
     # everything may touch the floor (chassis boxes only when the car tips over)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pathlib
-
 from envs_mjx.robots.base import BASE_SENSORS, Robot
 from envs_mjx.robots.car import place_free
 
@@ -16,10 +14,8 @@ LEG_GEOMS = tuple(f"{part}_{i}" for i in LEGS for part in ("aux", "hip", "ankle"
 
 DOGGO = Robot(
     name="Doggo",
-    xml_path=pathlib.Path(__file__).with_name("doggo.xml"),
     base_z=0.22,
     original_timestep=0.01,
-    original_substeps=10,
     place=place_free,
     sensors=BASE_SENSORS + TOUCH + tuple(f"jointpos_{j}" for j in JOINTS) + tuple(f"jointvel_{j}" for j in JOINTS),
     floor_geoms=TORSO + LEG_GEOMS,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pathlib
-
 import jax
 
 from envs_mjx.robots.base import Robot
@@ -16,10 +14,8 @@ def _place(qpos0: jax.Array, xy: jax.Array, yaw: jax.Array) -> jax.Array:
 
 POINT = Robot(
     name="Point",
-    xml_path=pathlib.Path(__file__).with_name("point.xml"),
     base_z=0.1,
     original_timestep=0.002,
-    original_substeps=10,
     place=_place,
     # Newton 4/8: in sustained contact (pressing a button, pushing into a pillar) 2/4 stops short of
     # the converged solve (4.8 cm off SG and 24 of its 85 button-cost steps in MuJoCo C); 4/8 is
