@@ -95,6 +95,16 @@ def polyak(target: Params, online: Params, tau: jax.Array) -> Params:
     return jax.tree.map(lambda t, o: tau * t + (1.0 - tau) * o, target, online)
 
 
+STEP_SCOPE = "step_"  # the prefix of an update step's name in the compiled program's metadata
+
+
+def step(name: str) -> Any:
+    """A context naming one step of an update (`jax.named_scope`): the step's operations carry the
+    name into the compiled program's metadata, so a profile can give each of the paper's steps its
+    kernels and time (studies/trainer/update_profile.py). It changes nothing that is computed."""
+    return jax.named_scope(STEP_SCOPE + name)
+
+
 def learner_reward(batch: Transition, beta: jax.Array) -> jax.Array:
     """r = i − β·c: the only place cost enters learning."""
     return batch.incentive - beta * batch.cost

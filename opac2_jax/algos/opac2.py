@@ -60,6 +60,7 @@ from opac2_jax.algos.common import (
     reset_keeping_alpha,
     squashed_gaussian_act,
     standard_normal,
+    step,
     target_entropy,
 )
 from opac2_jax.algos.common import pack_configs as common_pack_configs
@@ -340,60 +341,67 @@ def update(ts: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainStat
     """
     cfg, hp = ts.config, ts.hparams
     obs = batch.obs
-    k_next, k_pi, k_rp = jax.random.split(key, 3)
-    shape = batch.action.shape
-    eps_next, eps_pi, eps_rp = (standard_normal(k, shape) for k in (k_next, k_pi, k_rp))
+    with step("noise"):
+        k_next, k_pi, k_rp = jax.random.split(key, 3)
+        shape = batch.action.shape
+        eps_next, eps_pi, eps_rp = (standard_normal(k, shape) for k in (k_next, k_pi, k_rp))
     params, opt = dict(ts.params), dict(ts.opt_state)
     metrics: dict[str, jax.Array] = {"alpha": _alpha(ts)}
 
     # 1. Q (line 9).
-    y = q_target(ts, batch, eps_next)
-    (l_q, q_sa), g_q = jax.value_and_grad(q_loss, has_aux=True)(params["q"], ts, batch, y)
-    params["q"], opt["q"] = adam_step(params["q"], g_q, opt["q"], hp.lr)
-    metrics["loss/q"] = l_q
-    metrics["q_mean"] = jnp.mean(q_sa)
+    with step("Q"):
+        y = q_target(ts, batch, eps_next)
+        (l_q, q_sa), g_q = jax.value_and_grad(q_loss, has_aux=True)(params["q"], ts, batch, y)
+        params["q"], opt["q"] = adam_step(params["q"], g_q, opt["q"], hp.lr)
+        metrics["loss/q"] = l_q
+        metrics["q_mean"] = jnp.mean(q_sa)
 
     # 2. V (lines 10–11); a_π comes from the policy before this update's π step.
-    mean, log_std = policy_dist(ts, params["pi"], obs)
-    a_pi, u_pi, logp_pi = nets.squashed_sample(mean, log_std, eps_pi)
-    u_pi = jax.lax.stop_gradient(u_pi)
-    q_pi = jnp.min(q_values(ts, params["q"], obs, a_pi), axis=0)  # updated φ′
-    metrics["entropy"] = -jnp.mean(logp_pi)
-    v_new = None
-    if cfg.uses_v:
-        (l_v, v_s), g_v = jax.value_and_grad(v_loss, has_aux=True)(params["v"], ts, obs, q_pi, logp_pi)
-        params["v"], opt["v"] = adam_step(params["v"], g_v, opt["v"], hp.lr)
-        v_new = v_value(ts, params["v"], obs)  # updated ψ′
-        metrics["loss/v"] = l_v
-        metrics["v_mean"] = jnp.mean(v_s)
+    with step("V"):
+        mean, log_std = policy_dist(ts, params["pi"], obs)
+        a_pi, u_pi, logp_pi = nets.squashed_sample(mean, log_std, eps_pi)
+        u_pi = jax.lax.stop_gradient(u_pi)
+        q_pi = jnp.min(q_values(ts, params["q"], obs, a_pi), axis=0)  # updated φ′
+        metrics["entropy"] = -jnp.mean(logp_pi)
+        v_new = None
+        if cfg.uses_v:
+            (l_v, v_s), g_v = jax.value_and_grad(v_loss, has_aux=True)(params["v"], ts, obs, q_pi, logp_pi)
+            params["v"], opt["v"] = adam_step(params["v"], g_v, opt["v"], hp.lr)
+            v_new = v_value(ts, params["v"], obs)  # updated ψ′
+            metrics["loss/v"] = l_v
+            metrics["v_mean"] = jnp.mean(v_s)
 
     # 3. π (lines 12–15).
-    adv = None
-    if cfg.policy_gradient:
-        adv, adv_raw = advantage(ts, q_pi, v_new)
-        metrics["adv_mean"] = jnp.mean(adv_raw)
-    (l_pi, _), g_pi = jax.value_and_grad(policy_loss, has_aux=True)(
-        params["pi"], ts, obs, u_pi, eps_rp, adv, params["q"])
-    params["pi"], opt["pi"] = adam_step(params["pi"], g_pi, opt["pi"], hp.lr)
-    metrics["loss/pi"] = l_pi
+    with step("pi"):
+        adv = None
+        if cfg.policy_gradient:
+            adv, adv_raw = advantage(ts, q_pi, v_new)
+            metrics["adv_mean"] = jnp.mean(adv_raw)
+        (l_pi, _), g_pi = jax.value_and_grad(policy_loss, has_aux=True)(
+            params["pi"], ts, obs, u_pi, eps_rp, adv, params["q"])
+        params["pi"], opt["pi"] = adam_step(params["pi"], g_pi, opt["pi"], hp.lr)
+        metrics["loss/pi"] = l_pi
 
     # 4. α (lines 16–17), on log π of the step-2 actions under the updated policy θ′.
-    log_alpha, alpha_opt = ts.log_alpha, ts.alpha_opt_state
-    if cfg.learns_alpha:
-        mean2, log_std2 = policy_dist(ts, params["pi"], obs)
-        logp_new = nets.squashed_log_prob(u_pi, mean2, log_std2)
-        h_target = target_entropy(hp, ts.action_size)
-        l_a, g_a = jax.value_and_grad(alpha_loss)(log_alpha, logp_new, h_target)
-        log_alpha, alpha_opt = adam_step(log_alpha, g_a, alpha_opt, hp.alpha_lr)
-        metrics["loss/alpha"] = l_a
+    with step("alpha"):
+        log_alpha, alpha_opt = ts.log_alpha, ts.alpha_opt_state
+        if cfg.learns_alpha:
+            mean2, log_std2 = policy_dist(ts, params["pi"], obs)
+            logp_new = nets.squashed_log_prob(u_pi, mean2, log_std2)
+            h_target = target_entropy(hp, ts.action_size)
+            l_a, g_a = jax.value_and_grad(alpha_loss)(log_alpha, logp_new, h_target)
+            log_alpha, alpha_opt = adam_step(log_alpha, g_a, alpha_opt, hp.alpha_lr)
+            metrics["loss/alpha"] = l_a
 
     # 5. Target (line 18).
-    target = {k: polyak(t, params[k], hp.tau) for k, t in ts.target_params.items()}
+    with step("target"):
+        target = {k: polyak(t, params[k], hp.tau) for k, t in ts.target_params.items()}
 
     new = ts.replace(params=params, target_params=target, opt_state=opt, log_alpha=log_alpha,
                      alpha_opt_state=alpha_opt, step=ts.step + 1)
-    metrics["nonfinite_frac"] = nonfinite_flag(
-        [m for k, m in metrics.items()], params, log_alpha)
+    with step("checks"):
+        metrics["nonfinite_frac"] = nonfinite_flag(
+            [m for k, m in metrics.items()], params, log_alpha)
     return new, metrics
 
 

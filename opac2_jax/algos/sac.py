@@ -26,7 +26,8 @@ from opac2_jax import networks as nets
 from opac2_jax.allowed_values import check_fields, option
 from opac2_jax.algos.common import (EntropyHParams, TrainState, adam_init, adam_step, as_hparams, fresh_train_state,
                                     init_networks, learner_reward, nonfinite_flag, not_terminal, polyak, q_estimates,
-                                    reset_keeping_alpha, squashed_gaussian_act, standard_normal, target_entropy)
+                                    reset_keeping_alpha, squashed_gaussian_act, standard_normal, step,
+                                    target_entropy)
 from opac2_jax.buffer import Transition
 
 
@@ -131,24 +132,29 @@ def update(ts: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainStat
         ts, metrics = jax.jit(sac.update)(ts, batch, jax.random.PRNGKey(1))
     """
     hp = ts.hparams
-    k_next, k_rp = jax.random.split(key)
-    eps_next = standard_normal(k_next, batch.action.shape)
-    eps_rp = standard_normal(k_rp, batch.action.shape)
+    with step("noise"):
+        k_next, k_rp = jax.random.split(key)
+        eps_next = standard_normal(k_next, batch.action.shape)
+        eps_rp = standard_normal(k_rp, batch.action.shape)
     params, opt = dict(ts.params), dict(ts.opt_state)
 
-    y = q_target(ts, batch, eps_next)
-    (l_q, q_sa), g_q = jax.value_and_grad(q_loss, has_aux=True)(params["q"], ts, batch, y)
-    params["q"], opt["q"] = adam_step(params["q"], g_q, opt["q"], hp.lr)
+    with step("Q"):  # 1.
+        y = q_target(ts, batch, eps_next)
+        (l_q, q_sa), g_q = jax.value_and_grad(q_loss, has_aux=True)(params["q"], ts, batch, y)
+        params["q"], opt["q"] = adam_step(params["q"], g_q, opt["q"], hp.lr)
 
-    (l_pi, logp_rp), g_pi = jax.value_and_grad(policy_loss, has_aux=True)(
-        params["pi"], ts, batch.obs, eps_rp, params["q"])
-    params["pi"], opt["pi"] = adam_step(params["pi"], g_pi, opt["pi"], hp.lr)
+    with step("pi"):  # 2.
+        (l_pi, logp_rp), g_pi = jax.value_and_grad(policy_loss, has_aux=True)(
+            params["pi"], ts, batch.obs, eps_rp, params["q"])
+        params["pi"], opt["pi"] = adam_step(params["pi"], g_pi, opt["pi"], hp.lr)
 
-    h_target = target_entropy(hp, ts.action_size)
-    l_a, g_a = jax.value_and_grad(alpha_loss)(ts.log_alpha, logp_rp, h_target)
-    log_alpha, alpha_opt = adam_step(ts.log_alpha, g_a, ts.alpha_opt_state, hp.alpha_lr)
+    with step("alpha"):  # 3.
+        h_target = target_entropy(hp, ts.action_size)
+        l_a, g_a = jax.value_and_grad(alpha_loss)(ts.log_alpha, logp_rp, h_target)
+        log_alpha, alpha_opt = adam_step(ts.log_alpha, g_a, ts.alpha_opt_state, hp.alpha_lr)
 
-    target = {"q": polyak(ts.target_params["q"], params["q"], hp.tau)}
+    with step("target"):  # 4.
+        target = {"q": polyak(ts.target_params["q"], params["q"], hp.tau)}
     metrics = {
         "loss/q": l_q,
         "loss/pi": l_pi,
@@ -157,7 +163,8 @@ def update(ts: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainStat
         "q_mean": jnp.mean(q_sa),
         "entropy": -jnp.mean(logp_rp),
     }
-    metrics["nonfinite_frac"] = nonfinite_flag(list(metrics.values()), params, log_alpha)
+    with step("checks"):
+        metrics["nonfinite_frac"] = nonfinite_flag(list(metrics.values()), params, log_alpha)
     new = ts.replace(params=params, target_params=target, opt_state=opt, log_alpha=log_alpha,
                      alpha_opt_state=alpha_opt, step=ts.step + 1)
     return new, metrics

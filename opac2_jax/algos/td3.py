@@ -27,7 +27,7 @@ from opac2_jax.allowed_values import check_fields, option
 from opac2_jax.hyperparameters import field as hparam
 from opac2_jax.algos.common import (TrainState, adam_step, as_hparams, fresh_train_state, init_networks,
                                     learner_reward, nonfinite_flag, not_terminal, polyak, reset_keeping_alpha,
-                                    standard_normal)
+                                    standard_normal, step)
 from opac2_jax.buffer import Transition
 
 
@@ -133,21 +133,27 @@ def update(ts: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainStat
     hp, cfg = ts.hparams, ts.config
     params, opt = dict(ts.params), dict(ts.opt_state)
 
-    y = q_target(ts, batch, standard_normal(key, batch.action.shape))
-    (l_q, q_sa), g_q = jax.value_and_grad(q_loss, has_aux=True)(params["q"], ts, batch, y)
-    params["q"], opt["q"] = adam_step(params["q"], g_q, opt["q"], hp.lr)
+    with step("noise"):
+        eps = standard_normal(key, batch.action.shape)
+    with step("Q"):  # 1.
+        y = q_target(ts, batch, eps)
+        (l_q, q_sa), g_q = jax.value_and_grad(q_loss, has_aux=True)(params["q"], ts, batch, y)
+        params["q"], opt["q"] = adam_step(params["q"], g_q, opt["q"], hp.lr)
 
     do_actor = ts.step % cfg.policy_delay == 0
 
     def actor_step(_):
-        l_pi, g_pi = jax.value_and_grad(policy_loss)(params["pi"], ts, batch.obs, params["q"])
-        pi, opt_pi = adam_step(params["pi"], g_pi, opt["pi"], hp.lr)
-        target = {"pi": polyak(ts.target_params["pi"], pi, hp.tau),
-                  "q": polyak(ts.target_params["q"], params["q"], hp.tau)}
+        with step("pi"):  # 2.
+            l_pi, g_pi = jax.value_and_grad(policy_loss)(params["pi"], ts, batch.obs, params["q"])
+            pi, opt_pi = adam_step(params["pi"], g_pi, opt["pi"], hp.lr)
+        with step("target"):  # 3.
+            target = {"pi": polyak(ts.target_params["pi"], pi, hp.tau),
+                      "q": polyak(ts.target_params["q"], params["q"], hp.tau)}
         return pi, opt_pi, target, l_pi
 
     def skip(_):
-        l_pi = policy_loss(params["pi"], ts, batch.obs, params["q"])
+        with step("pi"):  # the loss is still reported
+            l_pi = policy_loss(params["pi"], ts, batch.obs, params["q"])
         return params["pi"], opt["pi"], ts.target_params, l_pi
 
     params["pi"], opt["pi"], target, l_pi = jax.lax.cond(do_actor, actor_step, skip, None)
@@ -157,7 +163,8 @@ def update(ts: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainStat
         "q_mean": jnp.mean(q_sa),
         "actor_updated": do_actor.astype(jnp.float32),
     }
-    metrics["nonfinite_frac"] = nonfinite_flag([l_q, l_pi], params)
+    with step("checks"):
+        metrics["nonfinite_frac"] = nonfinite_flag([l_q, l_pi], params)
     new = ts.replace(params=params, target_params=target, opt_state=opt, step=ts.step + 1)
     return new, metrics
 

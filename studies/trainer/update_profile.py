@@ -10,6 +10,10 @@ own kernel (fusions, library calls such as cuBLAS, copies) in one iteration, i.e
 nested in the body counts once). With `--trace DIR` the same program runs once under `jax.profiler`
 and the perfetto trace is summarised: kernels per update and their summed duration. Busy time well
 under wall time means the update is bound by launches, not by arithmetic.
+
+Both are also given by the update's steps (Q, V, pi, alpha, target, and the noise draws and checks
+around them): each algorithm names its steps in the compiled program (`opac2_jax.algos.common.step`),
+so every instruction's metadata says which step of the paper's pseudocode it computes.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ from typing import Iterator
 
 import jax
 import numpy as np
+from jax.extend import core as jax_core
 
+from opac2_jax.algos.common import STEP_SCOPE
 from studies.trainer.benchmark import update_program
 
 # Instructions that never launch a kernel of their own.
@@ -79,6 +85,134 @@ def launch_lines(hlo: str) -> Iterator[tuple[str, str, int]]:
                 yield op, line, depth
 
 
+# An update step's name in an instruction's metadata (`opac2_jax.algos.common.step`).
+_STEP = re.compile(rf"/{re.escape(STEP_SCOPE)}([A-Za-z0-9]+)(?=/|$)")
+_OP_NAME = re.compile(r'op_name="([^"]*)"')
+_INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.-]+)\s*=")
+
+
+def step_of(line: str) -> str:
+    """The update step (Q, V, pi, alpha, target, noise, checks) an HLO instruction line belongs to,
+    read from its metadata's name stack; "other" outside any step (the batch sampling, the loop),
+    "unnamed" where XLA made the instruction itself and gave it no metadata (layout copies, say)."""
+    m = _OP_NAME.search(line)
+    if m is None:
+        return "unnamed"
+    steps = _STEP.findall(m.group(1))
+    return steps[-1] if steps else "other"
+
+
+def launches_by_step(hlo: str) -> dict[str, int]:
+    """Kernel-launching instructions of one loop iteration, by the update step they belong to."""
+    return dict(collections.Counter(step_of(line) for _, line, depth in launch_lines(hlo) if depth > 0))
+
+
+def _plain(name: str) -> str:
+    """An instruction or kernel name with its punctuation made uniform (XLA names a fusion's kernel
+    after the fusion, "." written as "_")."""
+    return re.sub(r"\W", "_", name.lstrip("%"))
+
+
+def time_by_step(events: list[dict], hlo: str, n_updates: int) -> dict:
+    """Device µs per update by update step: each kernel of the GPU's stream lines is matched to its
+    HLO instruction (the trace's `hlo_op`, else the kernel's name) and so to its step. Library
+    kernels (cuBLAS) that name no instruction count as "unmatched"."""
+    steps = {}
+    for _, line, _depth in launch_lines(hlo):
+        m = _INSTRUCTION.match(line)
+        if m:
+            steps[_plain(m.group(1))] = step_of(line)
+    out: dict[str, float] = collections.defaultdict(float)
+    for e in device_kernels(events):
+        op = (e.get("args") or {}).get("hlo_op") or e.get("name", "")
+        out[steps.get(_plain(op), "unmatched")] += float(e.get("dur", 0.0)) / n_updates
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
+
+
+_CALLED = re.compile(r"(?:body|condition|true_computation|false_computation|to_apply|calls)=%?([\w.-]+)"
+                     r"|branch_computations=\{([^}]*)\}")
+_SHAPED = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.-]+)\s*=\s*\(?\s*[a-z][a-z0-9]*\[([0-9,]*)\]")
+_GEMM_ARGS = re.compile(r"(?<![\w-])(?:dot|custom-call)\(([^)]*)\)")
+_CONTRACTING = re.compile(r'lhs_contracting_dims=\{([0-9,]*)\}|"lhs_contracting_dimensions":\[([^\]]*)\]')
+
+
+def _ints(text: str) -> list[int]:
+    return [int(t.strip().strip('"')) for t in text.split(",") if t.strip().strip('"')]
+
+
+def _loop_computations(comps: dict[str, list[str]], entry: str) -> set[str]:
+    """The computations that run inside a while body: the bodies and all they call, fusions included."""
+    inside, todo, seen = set(), [(entry, False)], set()
+    while todo:
+        name, in_loop = todo.pop()
+        if (name, in_loop) in seen or name not in comps:
+            continue
+        seen.add((name, in_loop))
+        if in_loop:
+            inside.add(name)
+        for line in comps[name]:
+            for edge in _CALLED.finditer(line):
+                names = [edge.group(1)] if edge.group(1) else [c.strip().lstrip("%") for c in edge.group(2).split(",")]
+                todo += [(n, in_loop or edge.group(0).startswith("body")) for n in names]
+    return inside
+
+
+_GEMM_CALLS = ("__cublas$gemm", "__cublas$lt$matmul")  # cuBLAS's GEMM custom-call targets
+
+
+def gemm_flops(hlo: str) -> float:
+    """Matmul FLOPs of one loop iteration (one update) of a compiled program: 2 x the output's size x
+    the contracted size, for every dot of the loop body (on a GPU also those inside XLA's GEMM
+    fusions) and every cuBLAS GEMM call. What the program computes, whatever kernels run it."""
+    comps, entry = _computations(hlo)
+    total = 0.0
+    for name in _loop_computations(comps, entry):
+        shapes = {m.group(1): _ints(m.group(2)) for m in map(_SHAPED.match, comps[name]) if m}
+        for line in comps[name]:
+            op = _OP.search(line, line.index("=") + 1)
+            if op is None or not (op.group(1) == "dot" or (op.group(1) == "custom-call"
+                                                           and any(t in line for t in _GEMM_CALLS))):
+                continue
+            args, result, contracting = _GEMM_ARGS.search(line), _SHAPED.match(line), _CONTRACTING.search(line)
+            lhs = shapes.get(args.group(1).split(",")[0].split()[-1].lstrip("%")) if args else None
+            if result is None or contracting is None or lhs is None:
+                raise ValueError(f"cannot read the GEMM's sizes: {line.strip()[:200]}")
+            dims = _ints(contracting.group(1) if contracting.group(1) is not None else contracting.group(2))
+            total += 2.0 * float(np.prod(_ints(result.group(2)))) * float(np.prod([lhs[d] for d in dims]))
+    return total
+
+
+def _sub_jaxprs(params: dict) -> Iterator:
+    for value in params.values():
+        for x in value if isinstance(value, (tuple, list)) else (value,):
+            if isinstance(x, jax_core.ClosedJaxpr):
+                yield x.jaxpr
+            elif isinstance(x, jax_core.Jaxpr):
+                yield x
+
+
+def gemm_flops_by_step(jaxpr) -> dict[str, float]:
+    """Matmul FLOPs by update step that the traced program asks for (its dot_generals, each under the
+    name stack of the calls around it), before XLA removes repeated ones: the algorithm's own split
+    of the arithmetic, which the compiled program's metadata keeps only in part."""
+    out: dict[str, float] = collections.defaultdict(float)
+
+    def walk(j, stack: str) -> None:
+        for eqn in j.eqns:
+            here = f"{stack}/{eqn.source_info.name_stack}"
+            if eqn.primitive.name == "dot_general":
+                (contract, _), _ = eqn.params["dimension_numbers"]
+                lhs, result = eqn.invars[0].aval.shape, eqn.outvars[0].aval.shape
+                steps = _STEP.findall(here)
+                out[steps[-1] if steps else "other"] += 2.0 * float(np.prod(result)) * float(
+                    np.prod([lhs[d] for d in contract]))
+            for sub in _sub_jaxprs(eqn.params):
+                walk(sub, here)
+
+    walk(jaxpr.jaxpr if isinstance(jaxpr, jax_core.ClosedJaxpr) else jaxpr, "")
+    return dict(sorted(out.items()))
+
+
 def loop_launches(hlo: str) -> dict[str, int]:
     """Kernel-launching instructions by opcode in one iteration of the program's loops: the while
     bodies and what they run (a loop nested in the body counts once)."""
@@ -126,6 +260,12 @@ def jax_precision(name: str) -> str:
     return resolve(name)
 
 
+def step_flops(algo_name: str, members: int) -> dict[str, float]:
+    """Matmul FLOPs per update by step of `update_program` (`gemm_flops_by_step` of its jaxpr)."""
+    run, args = update_program(algo_name, members, 1)
+    return gemm_flops_by_step(jax.make_jaxpr(run)(*args))
+
+
 def lowered_update(algo_name: str, members: int, n_updates: int, precision: str = "highest"):
     """(lowered program, its arguments): `update_program` with its matmuls at `precision`."""
     run, args = update_program(algo_name, members, n_updates)
@@ -151,15 +291,24 @@ def measure(algo_name: str, members: int, n_updates: int, compiled, args, compil
         t = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         best = min(best, time.perf_counter() - t)
-    counts = loop_launches(compiled.as_text())
+    hlo = compiled.as_text()
+    counts = loop_launches(hlo)
     row = {"algo": algo_name, "members": members, "us_per_update": best / n_updates * 1e6, "compile_s": compile_s,
-           "launches_per_update": sum(counts.values()), "launches_by_op": counts}
+           "launches_per_update": sum(counts.values()), "launches_by_op": counts,
+           "launches_by_step": launches_by_step(hlo)}
+    try:  # the arithmetic, and the rate the card ran it at
+        flops = gemm_flops(hlo)
+        row["gemm_gflop_per_update"] = flops / 1e9
+        row["gemm_tflop_per_s"] = flops / (row["us_per_update"] * 1e-6) / 1e12
+    except (ValueError, IndexError) as err:  # a GEMM form this reader does not know: the row keeps its times
+        row["gemm_error"] = str(err)
     if trace_dir is not None:
         logdir = trace_dir / f"{algo_name}_{members}_{precision}"
         with jax.profiler.trace(str(logdir), create_perfetto_trace=True):
             jax.block_until_ready(compiled(*args))
         try:
-            row["trace"] = summarise_trace(_trace_events(logdir), n_updates)
+            events = _trace_events(logdir)
+            row["trace"] = {**summarise_trace(events, n_updates), "us_by_step": time_by_step(events, hlo, n_updates)}
         except (FileNotFoundError, KeyError, ValueError) as err:
             row["trace"] = {"error": f"{type(err).__name__}: {err}"}
     return row
@@ -265,6 +414,10 @@ def main() -> None:
                 except (ValueError, RuntimeError) as err:  # a precision this backend has no matmul for
                     failed(prec, err)
             compiled = compiled_side_by_side([lowered for lowered, _ in programs])
+            try:  # the same at every precision
+                by_step = {k: v / 1e9 for k, v in step_flops(name, m).items()}
+            except (ValueError, IndexError, KeyError) as err:  # the rows keep their times
+                by_step = {"error": f"{type(err).__name__}: {err}"}
             for prec, (_, args), (executable, compile_s) in zip(runnable, programs, compiled):
                 if isinstance(executable, Exception):
                     failed(prec, executable)
@@ -275,7 +428,7 @@ def main() -> None:
                     failed(prec, err)
                     continue
                 rows.append({"label": a.label, "precision": prec, "dot_rel_err": errors[prec],
-                             "compiled_with": len(runnable), **row})
+                             "compiled_with": len(runnable), **row, "gemm_gflop_by_step": by_step})
                 print(json.dumps({k: v for k, v in rows[-1].items() if k != "launches_by_op"}), flush=True)
             write_rows("studies.trainer.update_profile", a, rows, skipped)  # a cut-short run keeps its rows
     if skipped:
