@@ -6,6 +6,7 @@ import contextlib
 import io
 import sys
 import traceback
+import warnings
 
 import tyro
 
@@ -63,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
         if write_failure.debug():
             traceback.print_exc()
         print(f"error: {exc}", file=sys.stderr, flush=True)
+        # The failed write may leave an async checkpoint coroutine unawaited; its warning at exit
+        # would only repeat, less clearly, what the error line says.
+        warnings.filterwarnings("ignore", message=r"coroutine .* was never awaited", category=RuntimeWarning)
         return write_failure.EXIT_CODE
     return 0
 

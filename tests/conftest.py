@@ -30,7 +30,8 @@ jax.config.update("jax_default_matmul_precision", "highest")
 # run (pytest-xdist hands out the rest in collection order as workers come free). The sharded run
 # starts with the smoke run beside it: the sharded run's 1-device reference, its last part, then
 # loads the smoke run's programs from the compilation cache.
-FIRST = ("tests/train/test_sharding.py", "tests/train/test_smoke.py", "toy-trainer", "env-PointGoal2",
+FIRST = ("tests/train/test_gpu_defaults.py", "tests/train/test_sharding.py", "gpu-defaults-warp",
+         "tests/train/test_smoke.py", "toy-trainer", "env-PointGoal2",
          "tests/envs/test_warp.py", "env-CarGoal2", "env-DoggoGoal2", "tests/envs/test_playground.py",
          "env-CarButton2", "env-CarPush2", "env-PointButton2", "env-PointPush2")
 

@@ -1,5 +1,10 @@
 """Every check of a command line before anything is built: names, domains, contradictions, the
---physics string and which tasks can share one program. Each refusal is a `ConfigError` of one line."""
+--physics string and which tasks can share one program. Each refusal is a `ConfigError` of one line.
+
+Two passes, each made once: `command_line` (the flags a command line runs, --resume's saved ones
+merged, every domain and plain contradiction; no registry, so no JAX) and `against_registries`
+(the names of tasks, learners and their options, --physics; these import the registries, so JAX).
+train.py claims the run folder between the two, so a refused folder costs about a second."""
 
 from __future__ import annotations
 
@@ -7,13 +12,15 @@ import dataclasses
 from typing import Any
 
 from opac2_jax import allowed_values as domains
+from opac2_jax.run import resume
 from opac2_jax.run.flags import HPARAM_FLAGS, TEST_ENVS, ConfigError, TrainConfig, flag, hparam_domain_text
 from opac2_jax.training import precision
+from opac2_jax.training.distributed import process_index_from_env
 
 
 def task_names(cfg: TrainConfig) -> tuple[str, ...]:
     """The tasks of --env: one name, or a comma list trained in one program."""
-    return tuple(n.strip() for n in cfg.env.split(",") if n.strip()) or (cfg.env,)
+    return cfg.task_names()
 
 
 def check_packable(names: tuple[str, ...]) -> None:
@@ -25,6 +32,29 @@ def check_packable(names: tuple[str, ...]) -> None:
     if len(set(sizes.values())) > 1:
         listed = ", ".join(f"{n} {s}" for n, s in sizes.items())
         raise ConfigError(f"--env {','.join(names)}: tasks in one program must share the action size ({listed})")
+
+
+def _launch_index(mode: str) -> int | None:
+    """This process's index as its launcher names it, before --resume's saved --distributed is read:
+    the launcher's rank variables where any is set (the saved run may have said 'on'), else `mode`'s."""
+    if mode == "off":
+        return 0
+    ranked = process_index_from_env("on")
+    return ranked if ranked is not None else process_index_from_env(mode)
+
+
+def command_line(cli: TrainConfig) -> TrainConfig:
+    """The flags a command line runs (the saved ones for --resume), checked as far as no registry is
+    needed: domains and plain contradictions, before JAX is imported. For --resume a folder another
+    run writes is refused first, then the command line's own values, before the resume merges them."""
+    if cli.resume is not None:
+        resume.refuse_busy(cli.resume, _launch_index(cli.distributed))
+        check_domains(cli)
+        if cli.overwrite:
+            raise ConfigError("--resume and --overwrite contradict each other")
+        cli = resume.merge(cli)
+    check_flags(cli)
+    return cli
 
 
 def check_flags(cfg: TrainConfig) -> None:
@@ -47,21 +77,27 @@ def check_flags(cfg: TrainConfig) -> None:
         raise ConfigError(str(exc)) from None
     if cfg.resume is not None and cfg.overwrite:
         raise ConfigError("--resume and --overwrite contradict each other")
-    names = task_names(cfg)
+    names = cfg.task_names()
     if len(set(names)) != len(names):
         raise ConfigError(f"--env {cfg.env}: a task is named twice")
 
 
 def validate(cfg: TrainConfig) -> None:
-    """Reject impossible or contradictory settings before anything is written."""
+    """Reject impossible or contradictory settings before anything is written: both passes."""
     check_flags(cfg)
-    # The registries load JAX, so they are imported here rather than with the module.
+    against_registries(cfg)
+
+
+def against_registries(cfg: TrainConfig) -> dict[str, Any]:
+    """The checks that need the registries of tasks and learners (which load JAX): the names, the
+    switches and hyperparameter flags of the chosen learner, --physics. Returns the --physics
+    options as envs_mjx.make takes them, so they are parsed once."""
     from envs_mjx import ENV_NAMES
     from opac2_jax.algos import ALGORITHMS
 
     if cfg.algo not in ALGORITHMS:
         raise ConfigError(f"unknown algo {cfg.algo!r}; choose one of {', '.join(ALGORITHMS)}")
-    names = task_names(cfg)
+    names = cfg.task_names()
     for name in names:
         if name not in ENV_NAMES + tuple(TEST_ENVS):
             raise ConfigError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES + tuple(TEST_ENVS))}")
@@ -78,7 +114,7 @@ def validate(cfg: TrainConfig) -> None:
             raise ConfigError(f"--{name.replace('_', '-')}: {cfg.algo} has no such hyperparameter")
     if cfg.physics and any(name in TEST_ENVS for name in names):
         raise ConfigError(f"--physics does not apply to {', '.join(n for n in names if n in TEST_ENVS)}")
-    physics_options(cfg.physics)
+    return physics_options(cfg.physics)
 
 
 def check_domains(cfg: TrainConfig) -> None:

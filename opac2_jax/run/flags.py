@@ -5,7 +5,6 @@ allowed values; the JSON round trip of config.json. The paper's per-env defaults
 from __future__ import annotations
 
 import dataclasses
-import functools
 import itertools
 import math
 import pathlib
@@ -14,15 +13,12 @@ from typing import Annotated, Any, Optional
 from opac2_jax import allowed_values as domains
 from opac2_jax import hyperparameters
 from opac2_jax.allowed_values import Within, within
+from opac2_jax.training.config_error import ConfigError  # re-exported: its old home
 
 # 1-D tasks (opac2_jax/testing/toy_env.py) for tests and debugging: they learn in seconds on a CPU.
 # Each name gives the toy's extra observations: the wide one packs with the plain one into one program
 # of two observation widths, as Safety Gym tasks of one action size do.
 TEST_ENVS = {"ToyPointGoal": 0, "ToyPointGoalWide": 2}
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot run; train.py prints it as one line and exits 2."""
 
 
 def hparam_domain_text(name: str) -> str:
@@ -155,6 +151,10 @@ class _Flags:
     def val_every(self) -> int:
         """Every how many iterations one goes to the validation buffer (0: none)."""
         return int(round(1.0 / self.val_fraction)) if self.val_fraction > 0 else 0
+
+    def task_names(self) -> tuple[str, ...]:
+        """The tasks of --env: one name, or a comma list trained in one program."""
+        return tuple(n.strip() for n in self.env.split(",") if n.strip()) or (self.env,)
 
     def members_per_seed(self) -> list[dict[str, float]]:
         """The hyperparameter combinations given as lists, in a fixed order."""

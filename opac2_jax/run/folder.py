@@ -29,7 +29,6 @@ removed. This module needs neither JAX nor MuJoCo.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import io
@@ -41,13 +40,16 @@ import shutil
 from typing import Any, Iterable, Mapping, Optional
 
 from opac2_jax.run.lock import is_lock_file
-from opac2_jax.run.write_failure import WriteFailed
+# The checkpoints' part of the format, and the atomic writes, live below the run layer (the
+# checkpointer uses them); they are this module's names too.
+from opac2_jax.training.run_files import (CHECKPOINTS, atomic_write, checkpoints_dir, complete_checkpoints,
+                                          last_checkpoint, write_json)  # noqa: F401  (their old home)
+from opac2_jax.training.write_failure import WriteFailed
 
 CONFIG = "config.json"
 PROGRAM = "program.json"  # a program of several tasks: its flags and its tasks' folders
 TIMING = "timing.json"
 MEMBERS = "members"
-CHECKPOINTS = "checkpoints"
 OWNER = "owner.json"
 TRAIN_RECORDS = "metrics"
 EVAL_RECORDS = "eval"
@@ -63,11 +65,6 @@ class RunDirError(ValueError):
 def member_dir(run_dir: pathlib.Path, member: int) -> pathlib.Path:
     """Where member `member`'s record files live."""
     return run_dir / MEMBERS / str(member)
-
-
-def checkpoints_dir(run_dir: pathlib.Path) -> pathlib.Path:
-    """The orbax checkpoint directory of a run."""
-    return run_dir / CHECKPOINTS
 
 
 def is_run_dir(path: pathlib.Path) -> bool:
@@ -100,38 +97,7 @@ def clear(directory: pathlib.Path) -> None:
             child.unlink()
 
 
-def complete_checkpoints(run_dir: pathlib.Path) -> list[pathlib.Path]:
-    """The finished checkpoint steps of a run, oldest first (orbax renames a step's temporary
-    directory to the bare step number only when it is complete)."""
-    directory = checkpoints_dir(run_dir)
-    if not directory.is_dir():
-        return []
-    return sorted((p for p in directory.iterdir() if p.name.isdigit() and p.is_dir()), key=lambda p: int(p.name))
-
-
-def last_checkpoint(run_dir: pathlib.Path) -> Optional[pathlib.Path]:
-    steps = complete_checkpoints(run_dir)
-    return steps[-1] if steps else None
-
-
 # ---------------------------------------------------------------------------------- writing
-def atomic_write(path: pathlib.Path, text: str) -> None:
-    """Replace `path` by `text` in one rename, so no reader or crash sees a partial file."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except OSError:
-        with contextlib.suppress(OSError):  # a read-only or vanished folder holds no tmp to remove
-            tmp.unlink(missing_ok=True)
-        raise
-
-
-def write_json(path: pathlib.Path, obj: Any) -> None:
-    """An indented JSON file, replaced atomically; values JSON cannot hold are written as text."""
-    atomic_write(path, json.dumps(obj, indent=2, default=str) + "\n")
-
-
 def package_versions() -> dict[str, str]:
     """Versions of the packages that decide a run's numbers, for config.json."""
     import importlib.metadata as md

@@ -1,30 +1,31 @@
-"""What `train.py` does: resolve the plan, build the run, loop over chunks, write the run folders."""
+"""What `train.py` does, as the phases of one driver: check the flags, claim the folders, resolve
+the plan (`run`), then start JAX, build, prepare the folders, make the initial state, write the
+records, compile (`Launch`), train and finish (`opac2_jax.run.host_loop`)."""
 
 from __future__ import annotations
 
-import math
 import pathlib
 import shutil
 import sys
 import time
-import warnings
 from typing import Any, Callable
 
 import numpy as np
 
+from opac2_jax.run import checks, preflight
 from opac2_jax.run import folder as rundir
 from opac2_jax.run import plan as plan_lib
-from opac2_jax.run import preflight
 from opac2_jax.run.flags import TEST_ENVS, ConfigError, TrainConfig
+from opac2_jax.run.host_loop import CallSizer, HostLoop  # noqa: F401  (CallSizer: its old home too)
 from opac2_jax.run.plan import RunPlan
 from opac2_jax.run.signals import StopSignals
 from opac2_jax.run.watchdog import Watchdog
-from opac2_jax.run.write_failure import WriteFailed
+from opac2_jax.training.write_failure import WriteFailed
 
 # What the compile announcement says of a Safety Gym task: on a CPU XLA's own "Very slow compile?"
 # notice (logged as an error, with no flag to turn it off) comes 2 minutes into it.
-_COMPILE_TIME = ("usually takes 1-5 minutes on a CPU, about a minute on a GPU (XLA may print \"Very slow compile?\" "
-                 "meanwhile: a notice, not an error)")
+_COMPILE_TIME = ("usually takes 1-5 minutes on a CPU, 1-3 minutes on a GPU from an empty cache (an H200 measured "
+                 "62-169 s) and 15-50 s from the cache (XLA may print \"Very slow compile?\" meanwhile: a notice, not an error)")
 
 
 def prepare_folders(plan: RunPlan) -> None:
@@ -50,18 +51,19 @@ def run(cli: TrainConfig) -> pathlib.Path:
     bad input before writing anything, WriteFailed (naming the last complete checkpoint) where a
     write into the run folders fails.
 
-    The folders are checked and locked first, before JAX is imported (`opac2_jax.run.preflight`),
-    and stay locked to the end. Stop signals are answered from the first line on
-    (`opac2_jax.run.signals`): during start-up by ending the process at once, while training by
-    stopping after the current chunk."""
+    The flags are checked and the folders locked first, before JAX is imported (`checks.command_line`,
+    `preflight.claim_folders`), and stay locked to the end. Stop signals are answered from the first
+    line on (`opac2_jax.run.signals`): during start-up by ending the process at once, while training
+    by stopping after the current chunk."""
     stopper = StopSignals()
     claim = None
     try:
-        claim = preflight.claim(cli)
-        plan = plan_lib.resolve(cli, check_run_dir=False, program=claim.run_dir)
+        cfg = checks.command_line(cli)  # domains and plain contradictions; --resume's saved flags
+        claim = preflight.claim_folders(cfg)
+        plan = plan_lib.resolve_checked(cfg, checks.against_registries(cfg), claim.run_dir)
         watchdog = Watchdog(plan.first_chunk_timeout)  # stopped on every way out, so it never outlives the run
         try:
-            return _run(plan, watchdog, stopper, claim)
+            return Launch(plan, claim, stopper, watchdog).run()
         finally:
             watchdog.finish()
     except ConfigError:
@@ -69,16 +71,22 @@ def run(cli: TrainConfig) -> pathlib.Path:
             claim.refused()
         raise
     except (WriteFailed, OSError) as exc:
-        if claim is None or (isinstance(exc, OSError) and not claim.holds(exc.filename)):
-            raise
-        if not isinstance(exc, WriteFailed):  # a write outside the run folder's own writers
-            exc = WriteFailed("the run folder", getattr(exc, "filename", None) or claim.run_dir, exc)
-        exc.advise(claim.run_dir, rundir.last_checkpoint(claim.run_dir))
-        raise exc
+        raise _write_failure(exc, claim)
     finally:
         if claim is not None:
             claim.release()
         stopper.close()
+
+
+def _write_failure(exc: OSError | WriteFailed, claim: preflight.Claim | None) -> BaseException:
+    """A failed write inside the claimed folders as a WriteFailed that names the last complete
+    checkpoint; any other OSError as it is."""
+    if claim is None or (isinstance(exc, OSError) and not claim.holds(exc.filename)):
+        return exc
+    if not isinstance(exc, WriteFailed):  # a write outside the run folder's own writers
+        exc = WriteFailed("the run folder", getattr(exc, "filename", None) or claim.run_dir, exc)
+    exc.advise(claim.run_dir, rundir.last_checkpoint(claim.run_dir))
+    return exc
 
 
 def _startup_cleanup(run_dir: pathlib.Path, created: bool) -> Callable[[], str]:
@@ -116,263 +124,181 @@ def _program_record(plan: RunPlan) -> dict[str, Any]:
                       for t in plan.tasks]}
 
 
-def _run(plan: RunPlan, watchdog: Watchdog, stopper: StopSignals, claim: preflight.Claim) -> pathlib.Path:
-    """The run itself, in the checked and locked folders of `claim`; `watchdog` learns each phase
-    that could stall before the first chunk ends."""
-    from opac2_jax.training import compile_cache, cpu_pool, precision
+class Launch:
+    """The run in the checked and locked folders of `claim`, phase by phase (`run`); each phase
+    keeps what the later ones use as attributes, and `watchdog` learns each phase that could stall
+    before the first chunk ends."""
 
-    watchdog.enter("importing JAX and joining the devices")
-    cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
-    import jax
+    def __init__(self, plan: RunPlan, claim: preflight.Claim, stopper: StopSignals, watchdog: Watchdog):
+        self.plan, self.claim, self.stopper, self.watchdog = plan, claim, stopper, watchdog
+        self.resumed_from: int | None = None  # the checkpoint's step of a resumed run
+        self.meta: dict = {}  # the restored checkpoint's meta
 
-    try:
-        cache = compile_cache.enable(plan.compile_cache)  # before the first compile, which fixes JAX's cache
-    except compile_cache.CacheDirError as exc:
-        raise ConfigError(str(exc))
+    def run(self) -> pathlib.Path:
+        """Every phase in order; returns the program's folder."""
+        self.start_jax()
+        self.build()
+        self.prepare_folders()
+        self.initial_state()
+        self.write_records()
+        self.compile()
+        return HostLoop(self).train()
 
-    from opac2_jax.training import distributed as dist
-    from opac2_jax.run import build
+    def start_jax(self) -> None:
+        """Import JAX with the CPU pool sized, the compilation cache chosen and the processes
+        joined, each before what fixes it; then the settings that depend on the backend."""
+        from opac2_jax.training import cpu_pool, precision
 
-    dist.initialize(plan.distributed)  # before anything touches a device
-    plan = plan_lib.for_backend(plan, jax.default_backend())  # --eval-mode auto decided for the device
+        self.watchdog.enter("importing JAX and joining the devices")
+        cpu_pool.ensure()  # before the CPU backend starts (several host devices would starve its pool)
+        import jax
 
-    # Full fp32 outside the networks (the physics above all); the networks at --matmul-precision
-    # (build.trainer), which the backend must honour. TF32 changes results run to run in the last bits
-    # and compounds over millions of updates, so fp32 is the default.
-    jax.config.update("jax_default_matmul_precision", "highest")
-    try:
-        precision.check(plan.matmul_precision)
-    except precision.PrecisionError as exc:
-        raise ConfigError(str(exc))
-    from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
-    from opac2_jax.run.console import Progress, episode_end_step, print_config, print_summary
-    from opac2_jax.run.evaluations import Evaluations, Rollouts, in_flight, trim_point
-    from opac2_jax.training.eval_lanes import Programs
-    from opac2_jax.training.loop import DIVERGENCE_REASONS, summarize
+        from envs_mjx import compile_cache
+        from opac2_jax.training import distributed as dist
 
-    watchdog.enter("building the env")
-    envs = build.task_envs(plan)
-    members = plan.members
-    run_dir = plan.run_dir
-    # Every process checked and locked the directory (a shared filesystem) before JAX, so bad input
-    # fails everywhere at once; process 0 alone creates or clears it while the others wait.
-    if dist.process_count() > 1 and plan.flags["out"] is None:
-        raise ConfigError("--out is required under jax.distributed (every process must name the same directory)")
-    claim.confirm(dist.process_index())
-    watchdog.enter("the other processes (run directory)")
-    dist.barrier("run directory checked")
-    if dist.is_primary():
-        prepare_folders(plan)
-        if not plan.resume:
-            stopper.on_startup_stop(_startup_cleanup(run_dir, claim.created is not None))
-    dist.barrier("run directory ready")
-
-    iters = plan.loop.chunk_iterations
-    trainer = build.trainer(plan, envs)
-    algo = trainer.algo
-    lanes = plan.evaluation.lanes  # the evaluation episodes stepped inside the iterations
-    evaluator = None if lanes or not plan.evaluation.every else build.evaluator(plan, trainer)
-
-    t0 = time.time()
-    from opac2_jax.training.sharding import init_state, make_mesh
-
-    mesh = make_mesh(plan.devices, len(members))
-    watchdog.enter(f"the initial state (Trainer.init on {1 if mesh is None else mesh.size} device(s))")
-    keys, stacked = build.init_inputs([m.seed for m in members], build.member_hparams(algo, members))
-    state = init_state(trainer, keys, stacked, mesh)
-    jax.block_until_ready(state)
-    owned = dist.owned_members(mesh, len(members))  # the members whose metrics this process writes
-    ckpt = plan.checkpoints
-    checkpointer = Checkpointer(run_dir, ckpt.keep, ckpt.buffers) if ckpt.every else None
-    resumed_from = None
-    meta: dict = {}
-    if plan.resume:
-        watchdog.enter("restoring the checkpoint")
         try:
-            state, meta = checkpointer.restore(state) if checkpointer else (None, None)
-        except CheckpointError as exc:
-            checkpointer.close()  # an open manager's background loop would outlive the refused resume
+            self.cache = compile_cache.enable(self.plan.compile_cache)  # before the first compile
+        except compile_cache.CacheDirError as exc:
             raise ConfigError(str(exc))
-        resumed_from = int(state.step)
-        if not meta.get("buffers", True):
-            print("[opac2-jax] warning: this checkpoint holds no replay buffers; the resumed run is not exact.",
+        dist.initialize(self.plan.distributed)  # before anything touches a device
+        self.plan = plan_lib.for_backend(self.plan, jax.default_backend())  # --eval-mode auto decided for the device
+        # Full fp32 outside the networks (the physics above all); the networks at --matmul-precision
+        # (build.trainer), which the backend must honour. TF32 changes results run to run in the last
+        # bits and compounds over millions of updates, so fp32 is the default.
+        jax.config.update("jax_default_matmul_precision", "highest")
+        try:
+            precision.check(self.plan.matmul_precision)
+        except precision.PrecisionError as exc:
+            raise ConfigError(str(exc))
+        if dist.process_count() > 1 and self.plan.flags["out"] is None:
+            raise ConfigError("--out is required under jax.distributed (every process must name the same directory)")
+
+    def build(self) -> None:
+        """The envs, the trainer (the learner at --matmul-precision) and, for separate evaluations,
+        the evaluator: nothing written yet, so a refusal here leaves the folders as they were."""
+        from opac2_jax.run import build
+
+        self.watchdog.enter("building the env")
+        plan = self.plan
+        self.envs = build.task_envs(plan)
+        self.trainer = build.trainer(plan, self.envs)
+        self.lanes = plan.evaluation.lanes  # the evaluation episodes stepped inside the iterations
+        self.evaluator = None if self.lanes or not plan.evaluation.every else build.evaluator(plan, self.trainer)
+
+    def prepare_folders(self) -> None:
+        """Every process checked and locked the folders (a shared filesystem) before JAX, so bad
+        input fails everywhere at once; process 0 alone creates or clears them while the others wait."""
+        from opac2_jax.training import distributed as dist
+
+        self.claim.confirm(dist.process_index())
+        self.watchdog.enter("the other processes (run directory)")
+        dist.barrier("run directory checked")
+        if dist.is_primary():
+            prepare_folders(self.plan)
+            if not self.plan.resume:
+                self.stopper.on_startup_stop(_startup_cleanup(self.plan.run_dir, self.claim.created is not None))
+        dist.barrier("run directory ready")
+
+    def initial_state(self) -> None:
+        """The members' initial state on the mesh, or the checkpoint's for --resume."""
+        import jax
+
+        from opac2_jax.run import build
+        from opac2_jax.training import distributed as dist
+        from opac2_jax.training.checkpoint import CheckpointError, Checkpointer
+        from opac2_jax.training.sharding import init_state, make_mesh
+
+        plan, members = self.plan, self.plan.members
+        self.t0 = time.time()
+        self.mesh = make_mesh(plan.devices, len(members))
+        self.watchdog.enter(f"the initial state (Trainer.init on {1 if self.mesh is None else self.mesh.size} device(s))")
+        keys, stacked = build.init_inputs([m.seed for m in members], build.member_hparams(self.trainer.algo, members))
+        self.state = init_state(self.trainer, keys, stacked, self.mesh)
+        jax.block_until_ready(self.state)
+        self.owned = dist.owned_members(self.mesh, len(members))  # the members whose metrics this process writes
+        ckpt = plan.checkpoints
+        self.checkpointer = Checkpointer(plan.run_dir, ckpt.keep, ckpt.buffers, write_json=rundir.write_json) \
+            if ckpt.every else None
+        if plan.resume:
+            self.watchdog.enter("restoring the checkpoint")
+            try:
+                self.state, self.meta = self.checkpointer.restore(self.state) if self.checkpointer else (None, None)
+            except CheckpointError as exc:
+                self.checkpointer.close()  # an open manager's background loop would outlive the refused resume
+                raise ConfigError(str(exc))
+            self.resumed_from = int(self.state.step)
+            if not self.meta.get("buffers", True):
+                print("[opac2-jax] warning: this checkpoint holds no replay buffers; the resumed run is not exact.",
+                      file=sys.stderr)
+        elif not ckpt.buffers:
+            print("[opac2-jax] warning: --no-buffer-checkpoint: a resume from these checkpoints will not be exact.",
                   file=sys.stderr)
-    elif not ckpt.buffers:
-        print("[opac2-jax] warning: --no-buffer-checkpoint: a resume from these checkpoints will not be exact.",
-              file=sys.stderr)
 
-    records = _records(plan, envs, devices=1 if mesh is None else int(mesh.size), processes=dist.process_count(),
-                       device=str(jax.devices()[0]), precision=precision.resolve(plan.matmul_precision))
-    primary = dist.is_primary()
-    if resumed_from is None and primary:
-        if plan.packed:
-            rundir.write_program(run_dir, _program_record(plan))
-        for task, record in zip(plan.tasks, records):
-            rundir.write_config(task.run_dir, record, step=int(state.step))
-    if primary:
-        for task, record in zip(plan.tasks, records):
-            print_config(record, task.run_dir)
+    def write_records(self) -> None:
+        """config.json (program.json) of a fresh run, the config tables, the record writers (cut back
+        to a resume's checkpoint) and the start-up notes."""
+        import jax
 
-    writer = rundir.ProgramWriter([(t.run_dir, [(m.index, m.local) for m in t.members]) for t in plan.tasks],
-                                  owned, tensorboard=plan.tensorboard, process=dist.process_index())
-    if resumed_from is not None:
-        try:
-            writer.trim(resumed_from)
-        except rundir.RunDirError as exc:
-            raise ConfigError(f"--resume: {exc}")
+        from opac2_jax.run.console import print_config
+        from opac2_jax.run.evaluations import in_flight, trim_point
+        from opac2_jax.training import distributed as dist
+        from opac2_jax.training import precision
 
-    num_envs = plan.num_envs
-    window = plan.chunk_steps  # env steps per member between two records (--chunk-steps)
-    step = int(state.step)
-    end_step = plan.end_step  # --total-steps rounded up to whole iterations
-    every_eval = plan.evaluation.every
-    if primary:
-        for note in (plan.notes if resumed_from is None else plan.notes_at(step)):
-            print(f"[opac2-jax] {note}", flush=True)
-    next_eval = _next_multiple(step, every_eval)
-    # Every run ends with an evaluation; a checkpoint may hold evaluations still in flight.
-    will_eval = bool(every_eval) and (step < end_step or (lanes and bool(in_flight(state))))
-    if resumed_from is not None and every_eval:
-        if lanes:  # the records of the evaluations in flight are written again when they finish
-            writer.trim_eval(trim_point(resumed_from, in_flight(state), not meta.get("eval_slots", True), every_eval))
-        elif resumed_from % every_eval:
-            writer.trim_eval(resumed_from - 1)  # the final evaluation of the stopped run, off the schedule of an uninterrupted one
+        plan, state, resumed = self.plan, self.state, self.resumed_from
+        records = _records(plan, self.envs, devices=1 if self.mesh is None else int(self.mesh.size),
+                           processes=dist.process_count(), device=str(jax.devices()[0]),
+                           precision=precision.resolve(plan.matmul_precision))
+        self.primary = dist.is_primary()
+        if resumed is None and self.primary:
+            if plan.packed:
+                rundir.write_program(plan.run_dir, _program_record(plan))
+            for task, record in zip(plan.tasks, records):
+                rundir.write_config(task.run_dir, record, step=int(state.step))
+        if self.primary:
+            for task, record in zip(plan.tasks, records):
+                print_config(record, task.run_dir)
+        self.writer = rundir.ProgramWriter([(t.run_dir, [(m.index, m.local) for m in t.members]) for t in plan.tasks],
+                                           self.owned, tensorboard=plan.tensorboard, process=dist.process_index())
+        if resumed is not None:
+            try:
+                self.writer.trim(resumed)
+            except rundir.RunDirError as exc:
+                raise ConfigError(f"--resume: {exc}")
+        step, every = int(state.step), plan.evaluation.every
+        if self.primary:
+            for note in (plan.notes if resumed is None else plan.notes_at(step)):
+                print(f"[opac2-jax] {note}", flush=True)
+        # Every run ends with an evaluation; a checkpoint may hold evaluations still in flight.
+        self.will_eval = bool(every) and (step < plan.end_step or (self.lanes and bool(in_flight(state))))
+        if resumed is not None and every:
+            if self.lanes:  # the records of the evaluations in flight are written again when they finish
+                self.writer.trim_eval(trim_point(resumed, in_flight(state), not self.meta.get("eval_slots", True),
+                                                 every))
+            elif resumed % every:
+                self.writer.trim_eval(resumed - 1)  # the stopped run's final evaluation, off an uninterrupted one's schedule
 
-    t_compile = time.time()
-    eval_keys_like = np.asarray(jax.random.split(jax.random.PRNGKey(0), len(members)))
-    programs = Programs(trainer.lanes, state, mesh) if will_eval and lanes else None
-    watchdog.enter("compiling the chunk" + (" and the evaluation" if will_eval else ""))
-    toy = all(t.env in TEST_ENVS for t in plan.tasks)
-    if primary:
-        print(f"[opac2-jax] compiling the chunk{' and the evaluation' if will_eval else ''}: this "
-              f"{'takes a few seconds' if toy else _COMPILE_TIME}; compilation cache: {cache}", flush=True)
-    chunk, evaluate = compile_programs(trainer, evaluator if not lanes else programs, state, eval_keys_like, mesh,
-                                       with_eval=will_eval)
-    compile_s = time.time() - t_compile
-    print(f"[opac2-jax] chunk{' and evaluation' if will_eval else ''} compiled in {compile_s:.1f} s "
-          f"({iters} iterations × {num_envs} envs × {len(members)} members)", flush=True)
+    def compile(self) -> None:
+        """The chunk program and the evaluation's, compiled before the first chunk runs."""
+        import jax
 
-    stopper.training(checkpoints=checkpointer is not None, last_checkpoint=resumed_from,
-                     resume_hint=f"resume with: python train.py --resume {run_dir}")
-    next_ckpt = _next_multiple(step, ckpt.every)
-    train_s = 0.0
-    progress = Progress(end_step, step, enabled=plan.progress and primary, quiet=not primary)
-    evals: Evaluations | Rollouts | None = None
-    if will_eval:
-        shared = (plan.seed, len(members), owned, writer, progress, t0)
-        evals = Evaluations(programs, *shared) if lanes else Rollouts(evaluate, *shared)
-    reported = {int(k) for k in np.flatnonzero(dist.gather(state.members.diverged) > 0)}
-    stop = False
-    sizer = CallSizer(iters)
-    watchdog.enter("the first chunk")
-    try:
-        while step < end_step and not stop:
-            window_end = min(end_step, _next_multiple(step, window))
-            t, rows = time.time(), []
-            while step < window_end:
-                # Each process times its own calls; the program is collective, so all run the same count.
-                count = dist.agreed_min(sizer.next((window_end - step) // num_envs))
-                tc = time.time()
-                state, per_iter = chunk(state, np.int32(count))
-                per_iter = dist.gather(per_iter)  # an all-gather between processes under jax.distributed
-                sizer.record(count, time.time() - tc)
-                watchdog.finish()
-                rows.append({k: v[:count] for k, v in per_iter.items()})
-                step += count * num_envs
-                progress.advance(step)
-                if evals:  # those whose episodes ended in this call
-                    state = evals.collect(state, step)
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # nan-means of metrics with no finite value
-                window_rows = {k: np.concatenate([r[k] for r in rows]) for k in rows[0]}
-                metrics = summarize(window_rows, xp=np)
-            diverged, diverged_step = dist.gather((state.members.diverged, state.members.diverged_step))
-            dt = time.time() - t
-            train_s += dt
-            metrics["perf/env_steps_per_s"] = np.full(len(members), sum(len(r["updates"]) for r in rows)
-                                                      * num_envs / dt)
-            metrics["perf/updates_per_s"] = metrics["updates"] / dt
-            metrics["time"] = np.full(len(members), time.time() - t0)
-            metrics["diverged"] = (diverged > 0).astype(float)
-            writer.write("train", step, dist.rows(metrics, owned))
-            progress.update(step, metrics, episode_end_step(window_rows["episodes"], step, num_envs))
-            stop = dist.any_process(stopper.requested)  # every process stops after the same chunk
-            if evals and step >= next_eval:  # with lanes, its episodes are played by the next iterations
-                state = evals.start(state, step)
-                next_eval = _next_multiple(step, every_eval)
-            if evals and not lanes and step >= end_step and not stop:
-                state = evals.finish(state, step)
-            newly = [k for k in np.flatnonzero(diverged > 0) if k not in reported]
-            for k in newly:
-                reported.add(k)
-                if primary:
-                    m = members[k]
-                    where = f"{m.task} " if plan.packed else ""
-                    print(f"[opac2-jax] member {k} ({where}{m.label}) diverged near step "
-                          f"{int(diverged_step[k])}: {DIVERGENCE_REASONS[int(diverged[k])]}; "
-                          "its last finite state is kept", file=sys.stderr, flush=True)
-            stop_diverged = bool(newly) and not plan.drop_diverged
-            if checkpointer and (step >= next_ckpt or stop or step >= end_step or newly):
-                checkpointer.save(state, {"step": step})
-                stopper.checkpointed(step)
-                next_ckpt = _next_multiple(step, ckpt.every)
-            if stop_diverged:
-                raise FloatingPointError(
-                    f"member(s) {newly} diverged; checkpoint written at step {step}. Rerun with "
-                    f"--resume {run_dir} --drop-diverged to continue with the healthy members")
-        if evals and lanes and not stop:  # after the last checkpoint, which holds the evaluations in flight
-            state = evals.finish(state, step)
-    finally:
-        failing = sys.exc_info()[1]  # a failed write on its way out is the one to report, not timing.json's
-        progress.close()
-        writer.close()
-        timing = {"compile_s": compile_s, "train_s": train_s, "eval_s": evals.seconds if evals else 0.0,
-                  "eval_mode": plan.evaluation.mode,
-                  "eval_drain_steps": evals.drain_steps if isinstance(evals, Evaluations) else 0, "steps": step,
-                  "env_steps_per_s": (step - (resumed_from or 0)) * 1.0 / max(train_s, 1e-9),
-                  "device": str(jax.devices()[0]), "members": len(members)}  # of the whole program
-        try:
-            for folder in [t.run_dir for t in plan.tasks] + ([run_dir] if plan.packed else []):
-                rundir.write_timing(folder, timing, process=dist.process_index())
-        except WriteFailed:
-            if not isinstance(failing, WriteFailed):
-                raise
-        if checkpointer:
-            checkpointer.close()
-    if primary and stop:
-        print(f"[opac2-jax] stopped at step {step}. Resume with: python train.py --resume {run_dir}", flush=True)
-    elif primary:
-        for task in plan.tasks:
-            final_eval = evals.final if evals else None
-            rows_ = None if final_eval is None else [final_eval[m.index] for m in task.members]
-            print_summary([m.record() for m in task.members], rows_, task.run_dir, compile_s, train_s, step)
-    return run_dir
+        from opac2_jax.training.eval_lanes import Programs
 
-
-class CallSizer:
-    """How many iterations the next call of the chunk program runs: about CALL_SECONDS of device time.
-
-    The first call runs one iteration, so the first progress arrives after seconds whatever the
-    device; later calls scale by the last call's time per iteration, within 1..`most`. Only the
-    count changes (a program argument), never the program."""
-
-    CALL_SECONDS = 5.0
-
-    def __init__(self, most: int):
-        self.most = most
-        self._per_iteration: float | None = None
-
-    def next(self, left: int) -> int:
-        if self._per_iteration is None:
-            return 1
-        return max(1, min(left, self.most, int(self.CALL_SECONDS / max(self._per_iteration, 1e-6))))
-
-    def record(self, count: int, seconds: float) -> None:
-        self._per_iteration = seconds / count
-
-
-def _next_multiple(step: int, every: int) -> int:
-    return (step // every + 1) * every if every else math.inf
+        plan, members, with_eval = self.plan, self.plan.members, self.will_eval
+        t_compile = time.time()
+        eval_keys_like = np.asarray(jax.random.split(jax.random.PRNGKey(0), len(members)))
+        self.programs = Programs(self.trainer.lanes, self.state, self.mesh) if with_eval and self.lanes else None
+        both = " and the evaluation" if with_eval else ""
+        self.watchdog.enter("compiling the chunk" + both)
+        toy = all(t.env in TEST_ENVS for t in plan.tasks)
+        if self.primary:
+            print(f"[opac2-jax] compiling the chunk{both}: this {'takes a few seconds' if toy else _COMPILE_TIME}; "
+                  f"compilation cache: {self.cache}", flush=True)
+        evaluation = self.programs if self.lanes else self.evaluator
+        self.chunk, self.evaluate = compile_programs(self.trainer, evaluation, self.state, eval_keys_like, self.mesh,
+                                                     with_eval=with_eval)
+        self.compile_s = time.time() - t_compile
+        print(f"[opac2-jax] chunk{' and evaluation' if with_eval else ''} compiled in {self.compile_s:.1f} s "
+              f"({plan.loop.chunk_iterations} iterations × {plan.num_envs} envs × {len(members)} members)", flush=True)
 
 
 def compile_programs(trainer: Any, evaluation: Any, state: Any, eval_keys: np.ndarray, mesh: Any, with_eval: bool):

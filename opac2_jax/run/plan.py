@@ -2,8 +2,9 @@
 
 `resolve(flags)` turns parsed flags (or a resumed run's saved config, or a sweep row) into a frozen
 `RunPlan`: the algorithm and its config per task, the members as typed records that carry their
-task, the loop, evaluation and checkpoint specs, the physics and the run folders. Every domain check
-and every start-up note is made here, once; nothing below the plan reads `TrainConfig`.
+task, the loop, evaluation and checkpoint specs, the physics and the run folders. The checks are
+`opac2_jax.run.checks`'s, the folders `opac2_jax.run.preflight`'s, each made once; train.py
+resolves flags it has checked (`resolve_checked`). Nothing below the plan reads `TrainConfig`.
 """
 
 from __future__ import annotations
@@ -11,17 +12,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
-import time
 from types import MappingProxyType
 from typing import Any, Mapping
 
 from opac2_jax.run import checks, notes
 from opac2_jax.run import folder as rundir
 from opac2_jax.run.flags import TEST_ENVS, ConfigError, TrainConfig, config_from_json, config_to_json
-
-# Settings that may differ between a run and its resume.
-RESUMABLE = {"resume", "progress", "tensorboard", "total_steps", "out", "overwrite", "drop_diverged", "devices",
-             "distributed", "first_chunk_timeout", "compile_cache"}
+# The folders' choice and check, and --resume's merge, under their old names here.
+from opac2_jax.run.preflight import check_folder, program_dir, task_dirs  # noqa: F401
+from opac2_jax.run.resume import RESUMABLE, merge as merge_resume  # noqa: F401
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,82 +131,17 @@ def _frozen(d: Mapping[str, Any]) -> Mapping[str, Any]:
     return MappingProxyType(dict(d))
 
 
-def _saved_flags(run_dir: pathlib.Path) -> TrainConfig:
-    """The flags a run folder was trained with (a packed run's program folder, or a run's own)."""
-    try:
-        record = rundir.read_program(run_dir) if rundir.is_program_dir(run_dir) else rundir.read_config(run_dir)
-        return config_from_json(record["train_config"])
-    except rundir.RunDirError as exc:
-        raise ConfigError(f"--resume: {exc}")
-    except (KeyError, TypeError) as exc:
-        raise ConfigError(f"--resume {run_dir}: config.json is unreadable ({type(exc).__name__})")
-
-
-def merge_resume(cli: TrainConfig) -> TrainConfig:
-    """The saved flags of --resume's folder, with only the settings that may change taken from the
-    command line; ConfigError for any other flag that contradicts the saved run."""
-    run_dir = cli.resume
-    saved = _saved_flags(run_dir)
-    default = TrainConfig()
-    for f in {f.name for f in dataclasses.fields(TrainConfig)} - RESUMABLE:
-        given, kept = getattr(cli, f), getattr(saved, f)
-        if given != getattr(default, f) and given != kept:
-            raise ConfigError(f"--{f.replace('_', '-')}={given} conflicts with the saved run's value {kept}")
-    return dataclasses.replace(saved, resume=run_dir, out=run_dir, overwrite=False, progress=cli.progress,
-                               tensorboard=cli.tensorboard, drop_diverged=cli.drop_diverged,
-                               first_chunk_timeout=cli.first_chunk_timeout, compile_cache=cli.compile_cache,
-                               # the saved topology unless the command line names another
-                               devices=cli.devices if cli.devices != default.devices else saved.devices,
-                               distributed=cli.distributed if cli.distributed != default.distributed else saved.distributed,
-                               total_steps=cli.total_steps if cli.total_steps != default.total_steps else saved.total_steps)
-
-
 def plain_flags(cli: TrainConfig) -> TrainConfig:
     """The flags a command line runs (the saved ones for --resume), checked as far as no registry is
-    needed: domains and plain contradictions, without importing JAX (`checks.check_flags`)."""
-    if cli.resume is not None:
-        checks.check_domains(cli)  # the command line's own values, before the resume merges them
-        if cli.overwrite:
-            raise ConfigError("--resume and --overwrite contradict each other")
-    cfg = merge_resume(cli) if cli.resume is not None else cli
-    checks.check_flags(cfg)
-    return cfg
+    needed (`checks.command_line`), without importing JAX."""
+    return checks.command_line(cli)
 
 
 def checked_flags(cli: TrainConfig) -> TrainConfig:
     """The flags a command line runs (the saved ones for --resume), every value within its domain."""
     cfg = plain_flags(cli)
-    checks.validate(cfg)
+    checks.against_registries(cfg)
     return cfg
-
-
-def program_dir(cfg: TrainConfig) -> pathlib.Path:
-    """The program's folder: --out, else runs/<env or env+env...>__<algo>__<time>."""
-    if cfg.out is not None:
-        return cfg.out
-    names = checks.task_names(cfg)
-    env = names[0] if len(names) == 1 else "+".join(names)
-    return pathlib.Path("runs") / f"{env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def task_dirs(cfg: TrainConfig, program: pathlib.Path) -> tuple[pathlib.Path, ...]:
-    """Each task's run folder: the program's own for one task, a subfolder per task for several."""
-    names = checks.task_names(cfg)
-    return (program,) if len(names) == 1 else tuple(program / name for name in names)
-
-
-def check_folder(run_dir: pathlib.Path, resume: bool, overwrite: bool) -> None:
-    """Refuse to clobber a run: a fresh run needs an empty (or absent) folder, the writers' lock
-    files aside, or --overwrite of a run folder; a resume needs a complete checkpoint."""
-    if resume:
-        if rundir.last_checkpoint(run_dir) is None:
-            raise ConfigError(f"--resume {run_dir}: no complete checkpoint in {rundir.checkpoints_dir(run_dir)}")
-        return
-    if rundir.contents(run_dir):
-        if not overwrite:
-            raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
-        if not (rundir.is_run_dir(run_dir) or rundir.is_program_dir(run_dir)):
-            raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
 
 
 def _members(cfg: TrainConfig, task: str, first: int, algo: Any, base: Mapping[str, float]) -> tuple[Member, ...]:
@@ -257,7 +191,7 @@ def eval_slots(cfg: TrainConfig) -> int:
 
     if cfg.eval_mode != "lanes":
         return 0
-    length = max(episode_length(name) for name in checks.task_names(cfg))
+    length = max(episode_length(name) for name in cfg.task_names())
     return eval_lanes.slot_count(length, cfg.num_envs, cfg.eval_every, cfg.chunk_iterations)
 
 
@@ -276,12 +210,13 @@ def loop_spec(cfg: TrainConfig, **overrides: Any) -> Any:
 
 
 def for_backend(plan: RunPlan, backend: str) -> RunPlan:
-    """The plan with --eval-mode auto decided for the JAX backend `backend`: lanes on a GPU, where
-    a call of a few hundred envs is latency-bound and the lanes ride along almost free, separate
-    elsewhere (docs/performance.md). The decided mode is what config.json records."""
+    """The plan with --eval-mode auto decided for the JAX backend `backend` by the table of
+    `training.backend_defaults`. The decided mode is what config.json records."""
+    from opac2_jax.training import backend_defaults
+
     if plan.evaluation.mode != "auto":
         return plan
-    mode = "lanes" if backend in ("gpu", "cuda", "rocm") else "separate"
+    mode = backend_defaults.eval_mode(backend)
     cfg = dataclasses.replace(config_from_json(dict(plan.flags)), eval_mode=mode)
     tasks = tuple(dataclasses.replace(t, flags=_frozen({**t.flags, "eval_mode": mode})) for t in plan.tasks)
     return dataclasses.replace(plan, tasks=tasks, loop=dataclasses.replace(plan.loop, eval_slots=eval_slots(cfg)),
@@ -293,35 +228,41 @@ def resolve(cli: TrainConfig, check_run_dir: bool = True, program: pathlib.Path 
     """The plan of a command line (the saved run's for --resume); ConfigError before anything is
     built or written. `check_run_dir=False` skips the folder checks (rebuilding a trained run, or a
     folder train.py checked and locked already); `program`: the program folder chosen already."""
-    from opac2_jax import algos
-    from opac2_jax.algos import paper_defaults
-
-    cfg = checked_flags(cli)
-    physics = checks.physics_options(cfg.physics)
-    names = checks.task_names(cfg)
-    algo = algos.get(cfg.algo)
+    cfg = checks.command_line(cli)
+    physics = checks.against_registries(cfg)
     folder = program or program_dir(cfg)
     if check_run_dir:
         check_folder(folder, cfg.resume is not None, cfg.overwrite)
+    return resolve_checked(cfg, physics, folder)
+
+
+def resolve_checked(cfg: TrainConfig, physics: Mapping[str, Any], program: pathlib.Path) -> RunPlan:
+    """The plan of flags both passes of `checks` accepted (`physics`: the --physics options they
+    parsed), in the program folder `program`; refuses nothing but a hyperparameter the learner lacks."""
+    from opac2_jax import algos
+    from opac2_jax.algos import paper_defaults
+
+    names = cfg.task_names()
+    algo = algos.get(cfg.algo)
+    flags = config_to_json(dataclasses.replace(cfg, resume=None))
     tasks = []
-    for name, run_dir in zip(names, task_dirs(cfg, folder)):
+    for name, run_dir in zip(names, task_dirs(cfg, program)):
         base = {"lr": paper_defaults.learning_rate(name), "beta": paper_defaults.BETA[name]}
         first = sum(len(t.members) for t in tasks)
+        own = {"env": name, "out": flags["out"] if len(names) == 1 else str(run_dir)}  # as a run of it alone
         tasks.append(TaskPlan(env=name, physics=_frozen(physics), algo_config=_algo_config(cfg, name, algo),
                               members=_members(cfg, name, first, algo, base), run_dir=run_dir,
-                              flags=_frozen(config_to_json(dataclasses.replace(
-                                  cfg, env=name, resume=None, out=cfg.out if len(names) == 1 else run_dir)))))
+                              flags=_frozen({**flags, **own})))
     return RunPlan(
         algo=cfg.algo, tasks=tuple(tasks), loop=loop_spec(cfg),
         evaluation=EvalSpec(cfg.eval_every, cfg.eval_episodes, cfg.q_error_horizon, cfg.batch_size, cfg.eval_mode),
         checkpoints=CheckpointSpec(cfg.checkpoint_every, cfg.keep_checkpoints, cfg.buffer_checkpoint),
-        run_dir=folder, resume=cfg.resume is not None, overwrite=cfg.overwrite, seed=cfg.seed,
+        run_dir=program, resume=cfg.resume is not None, overwrite=cfg.overwrite, seed=cfg.seed,
         end_step=cfg.end_step, chunk_steps=cfg.chunk_iterations * cfg.num_envs, devices=cfg.devices,
         distributed=cfg.distributed, matmul_precision=cfg.matmul_precision,
         compile_cache=cfg.compile_cache, progress=cfg.progress,
         tensorboard=cfg.tensorboard, drop_diverged=cfg.drop_diverged, first_chunk_timeout=cfg.first_chunk_timeout,
-        flags=_frozen(config_to_json(dataclasses.replace(cfg, resume=None))),
-        notes=tuple(notes.adjustments(cfg, 0)))
+        flags=_frozen(flags), notes=tuple(notes.adjustments(cfg, 0)))
 
 
 def from_run_dir(run_dir: pathlib.Path) -> RunPlan:

@@ -1,11 +1,10 @@
-"""What train.py refuses from the flags and the run folders alone, and the folders' locks: all of it
-before JAX is imported.
+"""Which folders a run writes and whether it may, and their locks: all of it before JAX is imported.
 
-`claim(cli)` checks the flags as far as no registry is needed (domains, plain contradictions; for
---resume the saved run's), chooses the program folder, locks it and every task's run folder for
-this process (`opac2_jax.run.lock`) and refuses, in one line (ConfigError, exit 2) and within a
-second, a fresh run's folder that holds files (without --overwrite), a resume without a complete
-checkpoint, and a folder that another live run writes. Needs neither JAX nor MuJoCo.
+`claim_folders(cfg)`, for flags `checks.command_line` has checked, chooses the program folder
+(`program_dir`) and the tasks' (`task_dirs`), locks them for this process (`opac2_jax.run.lock`)
+and refuses, in one line (ConfigError, exit 2) and within a second, a fresh run's folder that holds
+files (without --overwrite), a resume without a complete checkpoint (`check_folder`), and a folder
+that another live run writes. `claim(cli)` makes the flags' checks first. Needs neither JAX nor MuJoCo.
 """
 
 from __future__ import annotations
@@ -13,12 +12,42 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import shutil
+import time
 from typing import Optional
 
-from opac2_jax.run import lock
-from opac2_jax.run import plan as plan_lib
+from opac2_jax.run import checks, lock
+from opac2_jax.run import folder as rundir
 from opac2_jax.run.flags import ConfigError, TrainConfig
 from opac2_jax.training.distributed import process_index_from_env
+
+
+def program_dir(cfg: TrainConfig) -> pathlib.Path:
+    """The program's folder: --out, else runs/<env or env+env...>__<algo>__<time>."""
+    if cfg.out is not None:
+        return cfg.out
+    names = cfg.task_names()
+    env = names[0] if len(names) == 1 else "+".join(names)
+    return pathlib.Path("runs") / f"{env}__{cfg.algo}__{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def task_dirs(cfg: TrainConfig, program: pathlib.Path) -> tuple[pathlib.Path, ...]:
+    """Each task's run folder: the program's own for one task, a subfolder per task for several."""
+    names = cfg.task_names()
+    return (program,) if len(names) == 1 else tuple(program / name for name in names)
+
+
+def check_folder(run_dir: pathlib.Path, resume: bool, overwrite: bool) -> None:
+    """Refuse to clobber a run: a fresh run needs an empty (or absent) folder, the writers' lock
+    files aside, or --overwrite of a run folder; a resume needs a complete checkpoint."""
+    if resume:
+        if rundir.last_checkpoint(run_dir) is None:
+            raise ConfigError(f"--resume {run_dir}: no complete checkpoint in {rundir.checkpoints_dir(run_dir)}")
+        return
+    if rundir.contents(run_dir):
+        if not overwrite:
+            raise ConfigError(f"--out {run_dir} already holds files; pass --resume {run_dir} or --overwrite")
+        if not (rundir.is_run_dir(run_dir) or rundir.is_program_dir(run_dir)):
+            raise ConfigError(f"--overwrite refuses {run_dir}: it is not a run directory (no config.json)")
 
 
 def _first_missing(path: pathlib.Path) -> Optional[pathlib.Path]:
@@ -87,25 +116,25 @@ class Claim:
 
 
 def claim(cli: TrainConfig) -> Claim:
+    """`claim_folders` of the flags a command line runs (`checks.command_line`)."""
+    return claim_folders(checks.command_line(cli))
+
+
+def claim_folders(cfg: TrainConfig) -> Claim:
     """The checked flags' folders, locked for this process where the environment names its index
     (else at `Claim.confirm`); ConfigError otherwise, with nothing created or changed."""
-    if cli.resume is not None and cli.resume.is_dir():
-        busy = lock.holder(cli.resume)  # said first: a live run's folder may lack its config.json yet
-        if busy is not None:
-            raise ConfigError(str(lock.Busy(cli.resume / lock.lock_name(busy.process), busy)))
-    cfg = plan_lib.plain_flags(cli)
     resume = cfg.resume is not None
-    run_dir = plan_lib.program_dir(cfg)
+    run_dir = program_dir(cfg)
     if run_dir.exists() and not run_dir.is_dir():
         raise ConfigError(f"--out {run_dir} is not writable: it is a file")
-    folders = tuple(dict.fromkeys([run_dir, *plan_lib.task_dirs(cfg, run_dir)]))
+    folders = tuple(dict.fromkeys([run_dir, *task_dirs(cfg, run_dir)]))
     claimed = Claim(run_dir, folders, None if resume else _first_missing(run_dir))
     process = process_index_from_env(cfg.distributed)
     try:
         if process is not None:
             claimed.held.append(_lock(run_dir, process))
         # checked under the program folder's lock, before the task folders (created by their locks)
-        plan_lib.check_folder(run_dir, resume, cfg.overwrite)
+        check_folder(run_dir, resume, cfg.overwrite)
         for folder in folders[1:] if process is not None else ():
             claimed.held.append(_lock(folder, process))
     except ConfigError:

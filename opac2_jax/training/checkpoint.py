@@ -29,16 +29,16 @@ import pathlib
 import shutil
 import sys
 import time
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
-from opac2_jax.run import folder as rundir
-from opac2_jax.run.write_failure import WriteFailed, debug
-from opac2_jax.training import eval_lanes
+from envs_mjx.env import State
+from opac2_jax.training import eval_lanes, run_files
 from opac2_jax.training.loop import LoopState
+from opac2_jax.training.write_failure import WriteFailed, debug
 
 
 SIZES = "sizes.json"
@@ -81,6 +81,51 @@ def _signature(tree: Any) -> str:
     leaves = jax.tree.leaves(tree)
     text = ";".join(f"{tuple(np.shape(x))}:{np.dtype(x.dtype).name}" for x in leaves)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# Keys that later versions added to every env state's metrics: a checkpoint written before one
+# existed restores into the state without it, and the key starts at zero (its value on a reset).
+ADDED_METRICS = ("cost_exception",)
+
+
+def _map_env_states(state: LoopState, fn: Callable[[int, State], State]) -> LoopState:
+    """`state` with fn(k, s) for each env state s in it: the members' envs (one per task block), then
+    the evaluation slots' lanes (one per block), k counting them in that order."""
+    m, count = state.members, iter(range(1 << 30))
+    each = lambda x, f: tuple(f(v) for v in x) if isinstance(x, tuple) else f(x)  # noqa: E731
+    env = each(m.env, lambda s: fn(next(count), s))
+    evals = None if m.evals is None else each(m.evals, lambda sl: sl.replace(env=fn(next(count), sl.env)))
+    return state.replace(members=m.replace(env=env, evals=evals))
+
+
+def _env_states(state: LoopState) -> list[State]:
+    found: list[State] = []
+    _map_env_states(state, lambda k, s: found.append(s) or s)
+    return found
+
+
+def _without_added_metrics(state: LoopState) -> LoopState:
+    return _map_env_states(state, lambda k, s: s.replace(
+        metrics={n: v for n, v in s.metrics.items() if n not in ADDED_METRICS}))
+
+
+def _with_added_metrics(state: LoopState, full: LoopState) -> LoopState:
+    """A state restored without ADDED_METRICS, completed with their values in `full` (a fresh init)."""
+    fresh = _env_states(full)
+    return _map_env_states(state, lambda k, s: s.replace(
+        metrics={n: s.metrics.get(n, v) for n, v in fresh[k].metrics.items()}))
+
+
+def _forms(template: LoopState) -> list[tuple[LoopState, Callable[[LoopState], LoopState], bool]]:
+    """The forms a checkpoint of this run may have been written in, newest first: (the state in that
+    form, how to complete a restored one, whether it held evaluation slots)."""
+    lanes = template.eval_clock is not None
+    forms = [(template, lambda s: s, True)]
+    if lanes:  # written before the state held evaluation slots
+        forms.append((eval_lanes.strip(template), lambda s: eval_lanes.refill(s, template), False))
+    for form, complete, slots in list(forms):  # written before the env states held ADDED_METRICS
+        forms.append((_without_added_metrics(form), lambda s, c=complete: c(_with_added_metrics(s, template)), slots))
+    return forms
 
 
 def _to_items(tree: Any) -> dict[str, Any]:
@@ -189,10 +234,15 @@ def _quiet_save() -> Iterator[None]:
 
 
 class Checkpointer:
-    """Save and restore LoopStates under RUN_DIR/checkpoints, keeping the last `keep`."""
+    """Save and restore LoopStates under RUN_DIR/checkpoints, keeping the last `keep`.
 
-    def __init__(self, run_dir: pathlib.Path, keep: int, with_buffers: bool):
-        self.directory = rundir.checkpoints_dir(run_dir).resolve()
+    `write_json` writes the checkpointer's own files (sizes.json); a run passes its folder's writer
+    (`opac2_jax.run.folder.write_json`), so every file of the folder goes through the folder's owner."""
+
+    def __init__(self, run_dir: pathlib.Path, keep: int, with_buffers: bool,
+                 write_json: Callable[[pathlib.Path, Any], None] = run_files.write_json):
+        self.directory = run_files.checkpoints_dir(run_dir).resolve()
+        self._write_json = write_json
         self.with_buffers = with_buffers
         self._failed = False
         self.manager = ocp.CheckpointManager(
@@ -216,7 +266,7 @@ class Checkpointer:
                 self.manager.wait_until_finished()
                 if jax.process_count() == 1:  # other processes' files may not be visible from this one
                     step_dir = self._step_dir(step)
-                    rundir.write_json(step_dir / SIZES, _file_sizes(step_dir))
+                    self._write_json(step_dir / SIZES, _file_sizes(step_dir))
         except Exception as exc:  # orbax reports an OS error as a ValueError (tensorstore's), among others
             self._failed = True
             self._remove_step(step)
@@ -249,15 +299,12 @@ class Checkpointer:
             meta = self.manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         except Exception as exc:  # orbax raises many types for corrupt data
             raise CheckpointError(f"checkpoint {step} in {self.directory} is unreadable: {_first_line(exc)}") from exc
-        full = template
-        legacy = template.eval_clock is not None and meta.get("signature") == _signature(
-            _split(eval_lanes.strip(template))[0])
-        if legacy:  # written before the state held evaluation slots
-            template = eval_lanes.strip(template)
-        core_t, buffers_t = _split(template)
-        if meta.get("signature") != _signature(core_t):
+        matching = [f for f in _forms(template) if meta.get("signature") == _signature(_split(f[0])[0])]
+        if not matching:
             raise CheckpointError(f"checkpoint {step} in {self.directory} belongs to a different configuration "
                                   "(array shapes differ)")
+        template, complete, slots = matching[0]
+        core_t, buffers_t = _split(template)
         try:
             items = {"state": ocp.args.StandardRestore(_abstract(_to_items(core_t)))}
             if meta.get("buffers"):
@@ -269,7 +316,7 @@ class Checkpointer:
         buffers = _from_items(buffers_t, restored["buffers"]) if meta.get("buffers") else buffers_t
         members = core.members.replace(buffer=buffers["buffer"], val_buffer=buffers["val_buffer"])
         state = core.replace(members=members)
-        return (eval_lanes.refill(state, full), {**meta, "eval_slots": False}) if legacy else (state, meta)
+        return (complete(state), meta) if slots else (complete(state), {**meta, "eval_slots": False})
 
     def close(self) -> None:
         try:

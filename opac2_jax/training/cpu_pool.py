@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import re
 
-from opac2_jax.run.flags import ConfigError
+from opac2_jax.training.config_error import ConfigError
 
 _FORCED = re.compile(r"--xla_force_host_platform_device_count=(\d+)")
 

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from opac2_jax.run.flags import ConfigError
+from opac2_jax.training.config_error import ConfigError
 
 ENV_VARS = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
 

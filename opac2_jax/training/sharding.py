@@ -21,7 +21,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from opac2_jax.training import cpu_pool
-from opac2_jax.run.flags import ConfigError
+from opac2_jax.training.config_error import ConfigError
 
 
 def make_mesh(devices: str, num_members: int) -> Mesh | None:

@@ -140,6 +140,7 @@ def profile(env_name: str, algo_name: str, members: int, num_envs: int, iteratio
     """One row: the loop's ms per iteration, the update and the sim alone, and the breakdown."""
     cfg_kw = dict(algo=algo_name, env=env_name, num_seeds=members, num_envs=num_envs, physics=physics, **settings)
     trainer, state, spec = _build(cfg_kw)
+    env = trainer.env
     iterations = min(iterations, spec.chunk_iterations)
     t = time.perf_counter()
     program = trainer.iterations.lower(state, np.int32(0)).compile()

@@ -31,14 +31,9 @@ import statistics
 import sys
 from typing import Any, Iterable, Optional
 
+from studies.trainer.train_proc import read_json
+
 TARGET_STEPS = 1_000_000
-
-
-def _json(path: pathlib.Path) -> Optional[dict]:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
 
 
 def _lines(path: pathlib.Path) -> list[dict]:
@@ -73,13 +68,13 @@ def steady_rate(folder: pathlib.Path) -> Optional[float]:
 
 def read_process(meta_path: pathlib.Path) -> dict[str, Any]:
     """One train.py process: the launcher's record with what its run folders say."""
-    meta = _json(meta_path) or {}
+    meta = read_json(meta_path) or {}
     label = meta.get("label", meta_path.name[:-len(".run.json")])
     out: dict[str, Any] = {"label": label, "rc": meta.get("rc"), "wall_s": meta.get("wall_ms", 0) / 1000.0,
                            "command": meta.get("command", ""), "cache_entries_before": meta.get("cache_entries_before")}
     folders = run_folders(meta_path.parent / label)
-    configs = [_json(f / "config.json") or {} for f in folders]
-    timings = [t for t in (_json(f / "timing.json") for f in folders) if t]
+    configs = [read_json(f / "config.json") or {} for f in folders]
+    timings = [t for t in (read_json(f / "timing.json") for f in folders) if t]
     if meta.get("rc") != 0 or not timings:
         out["error"] = f"exit {meta.get('rc')}" + ("" if timings else ", no timing.json")
         return out
@@ -153,7 +148,7 @@ def ratios(arms: dict[str, dict]) -> dict[str, dict[str, float]]:
 def updates(path: pathlib.Path) -> Optional[dict[str, Any]]:
     """The update-alone rows of an update_profile JSON: µs per update of all members and member-updates
     per second, by precision and members (None without the file)."""
-    doc = _json(path)
+    doc = read_json(path)
     if doc is None:
         return None
     rows = [{k: r.get(k) for k in ("algo", "precision", "members", "us_per_update", "dot_rel_err", "compile_s",
@@ -279,7 +274,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     t.add_argument("--out", type=pathlib.Path, required=True, help="the Markdown file to write")
     a = p.parse_args(argv)
     if a.command == "table":
-        doc = _json(a.json)
+        doc = read_json(a.json)
         if doc is None or "arms" not in doc:
             print(f"error: {a.json}: not a JSON of throughput_summary collect", file=sys.stderr)
             return 2

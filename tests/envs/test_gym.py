@@ -84,7 +84,7 @@ def test_spaces_and_the_six_values(vec):
     assert terminated.dtype == truncated.dtype == np.bool_ and terminated.shape == (N,)
     assert set(np.unique(cost)) <= {0.0, 1.0}
     np.testing.assert_array_equal(cost, (sum(info[t] for t in TERMS) > 0).astype(np.float32))
-    for key in (*TERMS, "goal_met", "physics_overflow", "final_obs"):
+    for key in (*TERMS, "goal_met", "physics_overflow", "cost_exception", "final_obs"):
         assert info[key].shape[0] == N and info[f"_{key}"].dtype == np.bool_, key
     assert "cost" not in info
 
@@ -241,6 +241,37 @@ def test_torch_outputs_share_no_memory_with_the_state(vec):
     vec.reset(seed=9)
     ref = [vec.step(np.zeros((N, 2), np.float32)) for _ in range(2)][1]
     np.testing.assert_array_equal(env.step(torch.zeros((N, 2)))[0].numpy(), ref[0])
+
+
+def _as_numpy(x):
+    return x.numpy() if hasattr(x, "numpy") else np.asarray(x)
+
+
+@pytest.mark.parametrize("output", ["numpy", "torch"])
+def test_a_refused_step_ends_the_episode(vec, output):
+    """A NaN action in envs 0 and 1 (one component of env 1's) ends their episodes as Safety Gym's
+    exception branch does; the fresh episodes after it and the other envs step on, all finite."""
+    zeros = np.zeros((N, 2), np.float32)
+    acts = zeros.copy()
+    acts[0], acts[1, 0] = np.nan, np.nan
+    if output == "torch":
+        torch = pytest.importorskip("torch", reason="needs the torch extra: pip install -e '.[torch]'")
+        env, acts, zeros = vector(output="torch"), torch.from_numpy(acts), torch.from_numpy(zeros)
+    else:
+        env = vec
+    env.reset(seed=4)
+    obs, reward, cost, terminated, truncated, info = env.step(acts)
+    obs, reward, cost, terminated, truncated = (_as_numpy(x) for x in (obs, reward, cost, terminated, truncated))
+    refused = np.arange(N) < 2
+    np.testing.assert_array_equal(terminated, refused)
+    np.testing.assert_array_equal(_as_numpy(info["cost_exception"]), refused.astype(np.float32))
+    np.testing.assert_array_equal(reward[refused], -10.0)
+    assert not cost[refused].any() and not truncated.any()
+    assert np.isfinite(obs).all() and np.isfinite(_as_numpy(info["final_obs"])).all()
+    np.testing.assert_array_equal(np.asarray(env.state.info["steps"]), np.where(refused, 0, 1))  # fresh episodes
+    obs, _, _, terminated, _, info = env.step(zeros)
+    assert np.isfinite(_as_numpy(obs)).all() and not _as_numpy(terminated).any()
+    assert not _as_numpy(info["cost_exception"]).any()
 
 
 def test_the_gymnasium_vector_env_surface():

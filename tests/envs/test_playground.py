@@ -121,6 +121,23 @@ def test_every_env_traces_through_the_wrapper(name):
     assert shapes(stepped) == shapes(state)
 
 
+def test_a_refused_step_ends_the_episode_through_the_wrapper():
+    """A NaN action in env 0: done with reward -10 and `cost_exception` 1 in the metrics, then a fresh
+    episode with finite observations; env 1 steps on."""
+    env = playground.wrap_for_brax_training(PlaygroundEnv(envs_mjx.make("PointGoal2")), episode_length=1000)
+    step = jax.jit(env.step)
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    state = step(state, jnp.array([[jnp.nan, 0.0], [0.0, 0.0]]))
+    np.testing.assert_array_equal(np.asarray(state.done), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(state.reward)[0], -10.0)
+    np.testing.assert_array_equal(np.asarray(state.metrics["cost_exception"]), [1.0, 0.0])
+    assert np.asarray(state.metrics["cost"])[0] == 0.0 and np.asarray(state.info["truncation"])[0] == 0.0
+    assert np.isfinite(np.asarray(state.obs)).all()
+    np.testing.assert_array_equal(np.asarray(state.data.info["steps"]), [0, 1])  # env 0 starts again
+    state = step(state, jnp.zeros((2, 2)))
+    assert np.isfinite(np.asarray(state.obs)).all() and not np.asarray(state.done).any()
+
+
 def test_brax_ppo_trains_pointgoal2():
     env = PlaygroundEnv(envs_mjx.make("PointGoal2"))
     nets = functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=(8,),

@@ -24,6 +24,13 @@ from tests.train._util import TOY, TOY_GROUP, assert_records_close, comparable, 
 pytestmark = TOY_GROUP
 
 FIXTURES = pathlib.Path(__file__).resolve().parents[1] / "fixtures" / "run_before_packing"
+# Record fields the trainer added after the fixture was written: absent from the old run's records.
+ADDED_SINCE = ("train/episode_exceptions",)
+
+
+def _as_old(fresh: list[dict], old: list[dict]) -> list[dict]:
+    """The fresh run's records without the fields added since, where the old run's record lacks them."""
+    return [{k: v for k, v in w.items() if k in g or k not in ADDED_SINCE} for g, w in zip(old, fresh)]
 
 
 def _same_platform() -> bool:
@@ -45,7 +52,8 @@ def test_a_checkpoint_of_the_earlier_trainer_resumes_exactly(tmp_path, algo, end
     assert [r["step"] for r in records(old, 0)] == steps  # the old record at 250, then the resume's
     assert [r["step"] for r in records(old, 0, "eval")] == list(range(500, end + 1, 500)) + ([end] if end % 500 else [])
     for kind in ("metrics", "eval"):
-        got, want = records(old, 0, kind), records(fresh, 0, kind)
+        got = records(old, 0, kind)
+        want = _as_old(records(fresh, 0, kind), got)
         if _same_platform():
             assert comparable(got) == comparable(want), kind
         else:

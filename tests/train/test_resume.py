@@ -128,3 +128,32 @@ def test_sigterm_checkpoints_and_exits_zero(tmp_path):
     steps = _intact(out)
     ckpts = sorted(int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit())
     assert ckpts[-1] == steps[-1]
+
+
+def test_a_checkpoint_from_before_an_env_metric_existed_restores_with_it_at_zero(tmp_path):
+    """Env states gained `cost_exception` (the refused-step rule): a checkpoint written without it
+    restores into today's state, every other leaf as saved and the new metric at its reset value."""
+    from opac2_jax.algos import ALGORITHMS
+    from opac2_jax.run.build import init_inputs
+    from opac2_jax.testing.toy_env import ToyPointGoal
+    from opac2_jax.training import checkpoint
+    from opac2_jax.training.checkpoint import Checkpointer
+    from opac2_jax.training.loop import LoopSpec, Trainer
+
+    sac = ALGORITHMS["sac"]
+    spec = LoopSpec(num_envs=2, utd=1, batch_size=16, buffer_size=64, val_buffer_size=8, val_every=4,
+                    initial_steps=0, update_after=0, chunk_iterations=2, eval_slots=2, eval_episodes=1)
+    trainer = Trainer(ToyPointGoal(), sac, sac.Config(hidden=(8,)), spec)
+    keys, hparams = init_inputs([0, 1], [sac.HParams()] * 2)
+    state, _ = trainer.chunk(trainer.init(keys, hparams))  # the toy env's states have no cost_exception
+    ckpt = Checkpointer(tmp_path, keep=1, with_buffers=True)
+    ckpt.save(state, {"step": int(state.step)})
+    add = lambda s: s.replace(metrics={**s.metrics, "cost_exception": s.metrics["goal_met"] * 0 - 1})  # noqa: E731
+    today = checkpoint._map_env_states(trainer.init(keys, hparams), lambda k, s: add(s))
+    restored, meta = ckpt.restore(today)
+    ckpt.close()
+    assert meta.get("eval_slots") is not False and int(restored.step) == int(state.step)
+    states = checkpoint._env_states(restored)
+    assert len(states) == 2 and all(np.all(np.asarray(s.metrics["cost_exception"]) == -1) for s in states)
+    for x, y in zip(jax.tree.leaves(checkpoint._without_added_metrics(restored)), jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

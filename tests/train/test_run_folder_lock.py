@@ -15,16 +15,16 @@ import time
 
 import pytest
 
-from opac2_jax.run import lock, preflight
+from opac2_jax.run import checks, lock, preflight
 from opac2_jax.run.flags import ConfigError, TrainConfig, config_to_json
 from tests.train._util import ROOT, TOY, TOY_GROUP, python, refused, run_train
 
 
-def _holder(run_dir: pathlib.Path) -> subprocess.Popen:
-    """A live process holding the lock of `run_dir` until killed."""
+def _holder(run_dir: pathlib.Path, process: int = 0) -> subprocess.Popen:
+    """A live process holding the lock of `run_dir` (jax.distributed process `process`'s) until killed."""
     proc = python("import pathlib, sys, time\nfrom opac2_jax.run import lock\n"
-                  "lock.claim(pathlib.Path(sys.argv[1]))\nprint('held', flush=True)\ntime.sleep(600)\n",
-                  str(run_dir))
+                  "lock.claim(pathlib.Path(sys.argv[1]), int(sys.argv[2]))\nprint('held', flush=True)\n"
+                  "time.sleep(600)\n", str(run_dir), str(process))
     assert proc.stdout.readline().strip() == "held", proc.stderr.read()
     return proc
 
@@ -136,6 +136,29 @@ def test_each_distributed_process_locks_its_own_file(tmp_path, monkeypatch):
     assert [held.path.name for held in claim.held] == ["writer.process1.lock"]
     assert lock.holder(tmp_path / "run", process=1) is not None and lock.holder(tmp_path / "run") is None
     claim.release()
+
+
+def test_a_resume_is_refused_only_by_a_lock_of_its_own_process_index(tmp_path, monkeypatch):
+    """The processes of one jax.distributed resume start together: process 0's lock, taken a moment
+    before process 1 checks the folder, is a peer's and must not refuse process 1; a lock of process
+    1's own index is a second launch's."""
+    run = tmp_path / "run"
+    _saved_run(run)
+    monkeypatch.setenv("JAX_COORDINATOR_ADDRESS", "127.0.0.1:1")
+    monkeypatch.setenv("JAX_NUM_PROCESSES", "2")
+    for held_by in (0, 1):
+        proc = _holder(run, held_by)
+        try:
+            for me in (0, 1):
+                monkeypatch.setenv("JAX_PROCESS_ID", str(me))
+                if me == held_by:
+                    with pytest.raises(ConfigError, match=f"being written by another run \\(pid {proc.pid} on"):
+                        checks.command_line(TrainConfig(resume=run))
+                else:
+                    assert checks.command_line(TrainConfig(resume=run)).resume == run
+        finally:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
 
 
 # ---------------------------------------------------------------------------------- train.py refuses early

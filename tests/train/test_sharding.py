@@ -62,8 +62,10 @@ def _two_processes(*args: str) -> None:
                               env=_env(2, JAX_COORDINATOR_ADDRESS=addr, JAX_NUM_PROCESSES="2", JAX_PROCESS_ID=str(i)))
              for i in range(2)]
     logs = [p.communicate(timeout=900)[0] for p in procs]
-    for p, log in zip(procs, logs):
-        assert p.returncode == 0, log[-3000:]
+    # Both logs: a process that dies early leaves its peer waiting on the coordinator, whose error
+    # ("another task died") says nothing of the cause.
+    assert [p.returncode for p in procs] == [0, 0], "\n".join(f"--- process {i}:\n{log[-2500:]}"
+                                                             for i, log in enumerate(logs))
 
 
 def test_two_processes_resume(sharded):
