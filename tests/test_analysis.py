@@ -272,6 +272,15 @@ def test_runs_at_another_matmul_precision_are_their_own_group(tmp_path: Path) ->
     assert {m.group for m in load.load_runs(runs)} == {"opac2", "opac2 matmul_precision=tf32"}
 
 
+def test_runs_of_shorter_episodes_are_their_own_group(tmp_path: Path) -> None:
+    runs = [make_run(tmp_path / name, "td3", "PointGoal2", seeds=(0, 1)) for name in ("own", "short")]
+    for run, length in zip(runs, (None, 100)):
+        config = json.loads((run / "config.json").read_text())
+        config["train_config"] = {"episode_length": length}
+        (run / "config.json").write_text(json.dumps(config))
+    assert {m.group for m in load.load_runs(runs)} == {"td3", "td3 episode_length=100"}
+
+
 # ------------------------------------------------------------------------------------------- CLI
 
 

@@ -4,7 +4,7 @@ from ``opac2_jax.run.folder``.
 Groups. Members are grouped by algorithm label and env. The label is ``config["algo"]``, plus
 ``:<variant>`` where ``config["variant"]`` is not ``default``, plus non-default static switches
 (``entropy`` other than ``bonus``, ``num_q`` other than 2, ``reset_every`` above 0, ``matmul_precision`` other
-than ``highest``), plus every hparam that differs between
+than ``highest``, an ``episode_length`` set), plus every hparam that differs between
 the members of one run (other than the seed), plus ``beta=0`` for cost-free members. Runs of one
 algorithm whose hparams differ only between runs (e.g. a per-env beta) therefore pool into one group.
 
@@ -85,8 +85,9 @@ _STATIC_DEFAULTS = {"entropy": "bonus", "num_q": 2}
 
 def _static_parts(config: dict) -> list[str]:
     """Label parts for non-default static switches (``num_q=1``, ``entropy=none``), periodic resets
-    (``reset_every=200000``) and matmul precision (``matmul_precision=tf32``), as train.py records them: a
-    run with resets is never pooled with one without, nor a TF32 run with an fp32 one."""
+    (``reset_every=200000``), matmul precision (``matmul_precision=tf32``) and episode length
+    (``episode_length=100``), as train.py records them: a run with resets is never pooled with one
+    without, nor a TF32 run with an fp32 one, nor a run of shorter episodes with the paper's."""
     parts = []
     for key, default in _STATIC_DEFAULTS.items():
         value = config.get(key)
@@ -98,6 +99,8 @@ def _static_parts(config: dict) -> list[str]:
         parts.append(f"reset_every={reset_every}")
     if train_config.get("matmul_precision") not in (None, "highest"):  # TF32 or bf16 learners, apart from fp32
         parts.append(f"matmul_precision={train_config['matmul_precision']}")
+    if train_config.get("episode_length") is not None:  # not the task's own episodes
+        parts.append(f"episode_length={train_config['episode_length']}")
     return parts
 
 

@@ -24,25 +24,31 @@ from opac2_jax.training.evaluation import Evaluator, PackedEvaluator
 from opac2_jax.training.loop import LoopState, TaskBlock, Trainer
 
 
-def make_env(name: str, physics: dict[str, Any], nworld: int = 1) -> Env:
+def make_env(name: str, physics: dict[str, Any], nworld: int = 1, episode_length: int | None = None) -> Env:
     """A Safety Gym task from envs_mjx, or the toy env of the tests.
 
-    `nworld`: the most envs one vmapped call steps (MuJoCo Warp sizes its shared contact pool by it)."""
+    `nworld`: the most envs one vmapped call steps (MuJoCo Warp sizes its shared contact pool by it);
+    `episode_length`: --episode-length (None: the task's own)."""
     if name in TEST_ENVS:
         if physics:
             raise ConfigError(f"--physics does not apply to {name}")
         from opac2_jax.testing.toy_env import ToyPointGoal
-        return ToyPointGoal(extra_obs=TEST_ENVS[name])
-    import envs_mjx
-    try:
-        return envs_mjx.make(name, nworld=nworld, **physics)
-    except (ValueError, TypeError, NotImplementedError) as exc:
-        raise ConfigError(str(exc).splitlines()[0])
+        env = ToyPointGoal(extra_obs=TEST_ENVS[name])
+    else:
+        import envs_mjx
+        try:
+            env = envs_mjx.make(name, nworld=nworld, **physics)
+        except (ValueError, TypeError, NotImplementedError) as exc:
+            raise ConfigError(str(exc).splitlines()[0])
+    if episode_length is not None:
+        env.episode_length = episode_length
+    return env
 
 
 def task_envs(plan: RunPlan, sized: bool = True) -> list[Env]:
     """One env per task of the plan, each sized for its largest vmapped call (`sized=False`: one world)."""
-    return [make_env(t.env, dict(t.physics), plan.worlds_per_call(t) if sized else 1) for t in plan.tasks]
+    return [make_env(t.env, dict(t.physics), plan.worlds_per_call(t) if sized else 1, plan.episode_length)
+            for t in plan.tasks]
 
 
 def member_hparams(algo: Algorithm, members: Sequence[Member]) -> list[Any]:

@@ -75,6 +75,10 @@ class _Flags:
     (rounded up to a multiple of --num-envs)."""
     eval_every: Annotated[int, within("[0, inf)")] = 50_000
     """Env steps per member between evaluations; every run also ends with one. 0 turns evaluation off."""
+    episode_length: Annotated[Optional[int], within("[1, inf)")] = None
+    """Env steps of an episode, in training and evaluation (default: the task's, Safety Gym's 1,000).
+    A shorter episode is for quick and debugging runs: a run with another length is not the paper's
+    experiment, and the results ledger leaves it out of Fig. 2's cells."""
     eval_episodes: Annotated[int, within("[1, inf)")] = 4
     """Evaluation episodes per member and per mode (stochastic and mean action)."""
     eval_mode: str = "auto"

@@ -95,6 +95,7 @@ class RunPlan:
     distributed: str
     matmul_precision: str  # --matmul-precision's name (training.precision resolves it)
     compile_cache: str  # --compile-cache (training.compile_cache chooses the folder)
+    episode_length: int | None  # --episode-length (None: each task's own)
     progress: bool
     tensorboard: bool
     drop_diverged: bool
@@ -176,8 +177,11 @@ def _algo_config(cfg: TrainConfig, task: str, algo: Any) -> Any:
     return algo.Config(**{k: v for k, v in static.items() if k in algo.config_fields()})
 
 
-def episode_length(name: str) -> int:
-    """Steps of an episode of task `name`, before any env is built (the loop's shape depends on it)."""
+def episode_length(name: str, override: int | None = None) -> int:
+    """Steps of an episode of task `name` (`override`: --episode-length), before any env is built
+    (the loop's shape depends on it)."""
+    if override is not None:
+        return override
     if name in TEST_ENVS:
         from opac2_jax.testing.toy_env import ToyPointGoal
         return ToyPointGoal().episode_length
@@ -191,7 +195,7 @@ def eval_slots(cfg: TrainConfig) -> int:
 
     if cfg.eval_mode != "lanes":
         return 0
-    length = max(episode_length(name) for name in cfg.task_names())
+    length = max(episode_length(name, cfg.episode_length) for name in cfg.task_names())
     return eval_lanes.slot_count(length, cfg.num_envs, cfg.eval_every, cfg.chunk_iterations)
 
 
@@ -260,7 +264,7 @@ def resolve_checked(cfg: TrainConfig, physics: Mapping[str, Any], program: pathl
         run_dir=program, resume=cfg.resume is not None, overwrite=cfg.overwrite, seed=cfg.seed,
         end_step=cfg.end_step, chunk_steps=cfg.chunk_iterations * cfg.num_envs, devices=cfg.devices,
         distributed=cfg.distributed, matmul_precision=cfg.matmul_precision,
-        compile_cache=cfg.compile_cache, progress=cfg.progress,
+        compile_cache=cfg.compile_cache, episode_length=cfg.episode_length, progress=cfg.progress,
         tensorboard=cfg.tensorboard, drop_diverged=cfg.drop_diverged, first_chunk_timeout=cfg.first_chunk_timeout,
         flags=_frozen(flags), notes=tuple(notes.adjustments(cfg, 0)))
 

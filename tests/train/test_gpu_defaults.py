@@ -51,19 +51,20 @@ def test_packed_lanes_give_each_tasks_metrics_on_real_envs():
     assert_same_metrics({k: got[k] for k in EXACT}, {k: want[k] for k in EXACT}, rtol=1e-6, atol=0)
 
 
-# One PointGoal2 member in lanes, evaluations every chunk of 500 iterations: the checkpoint at 1,000
-# holds the evaluation started there. Chunks this long keep the slots few (3: every lane steps in
-# every call, and a CPU pays each lane's full step).
-LANES_RUN = [*MJX, "--num-seeds", "1", "--chunk-steps", "1000", "--eval-mode", "lanes", "--eval-every", "1000",
-             "--eval-episodes", "1", "--checkpoint-every", "1000"]
+# One PointGoal2 member in lanes, episodes of 100 steps, evaluations every chunk of 100 iterations:
+# the checkpoint at 200 holds the evaluation started there. Short episodes keep the slots few (2:
+# every lane steps in every call, and a CPU pays each lane's full step) and the final drain short.
+LANES_RUN = [*MJX, "--num-seeds", "1", "--episode-length", "100", "--chunk-steps", "200", "--eval-mode", "lanes",
+             "--eval-every", "200", "--eval-episodes", "1", "--checkpoint-every", "200"]
 
 
 def test_a_lanes_run_of_pointgoal2_resumes_exactly_with_an_evaluation_in_flight(tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
-    assert run_train(*LANES_RUN, "--total-steps", "2000", "--out", str(full)) == 0
-    assert run_train(*LANES_RUN, "--total-steps", "1000", "--out", str(part)) == 0
-    assert run_train("--resume", str(part), "--total-steps", "2000", "--no-progress") == 0
-    assert [r["step"] for r in records(full, 0, "eval")] == [1000, 2000]
+    assert run_train(*LANES_RUN, "--total-steps", "400", "--out", str(full)) == 0
+    assert run_train(*LANES_RUN, "--total-steps", "200", "--out", str(part)) == 0
+    assert run_train("--resume", str(part), "--total-steps", "400", "--no-progress") == 0
+    assert [r["step"] for r in records(full, 0, "eval")] == [200, 400]
+    assert all(r["eval/length"] == 100 for r in records(full, 0, "eval"))
     for kind in ("metrics", "eval"):
         assert comparable(records(full, 0, kind)) == comparable(records(part, 0, kind)), kind
     assert json.loads((part / "timing.json").read_text())["eval_mode"] == "lanes"
@@ -81,9 +82,11 @@ def test_train_py_under_warp_with_lanes(tmp_path, env_name):
     """The GPU's engine and eval mode together: train.py steps Warp worlds (training envs and lanes in
     one call, the contact pool sized for both) and ends with its evaluation."""
     out = tmp_path / env_name
-    # One member and one evaluation, at the end: the fewest lanes (a CPU steps each Warp world in turn).
+    # One member and one evaluation, at the end: the fewest lanes (a CPU steps each Warp world in turn);
+    # episodes of 100 steps, so the final evaluation's drain is 100 calls.
     args = [*MJX, "--env", env_name, "--num-seeds", "1", "--physics", "impl=warp", "--eval-mode", "lanes",
-            "--total-steps", "200", "--eval-every", "100000", "--eval-episodes", "1", "--out", str(out)]
+            "--episode-length", "100", "--total-steps", "200", "--eval-every", "100000", "--eval-episodes", "1",
+            "--out", str(out)]
     assert run_train(*args) == 0
     config = json.loads((out / "config.json").read_text())
     timing = json.loads((out / "timing.json").read_text())
@@ -91,7 +94,7 @@ def test_train_py_under_warp_with_lanes(tmp_path, env_name):
     train = records(out, 0)
     assert train[-1]["step"] == 200 and np.isfinite(train[-1]["loss/q"])
     ev = records(out, 0, "eval")[-1]
-    assert ev["step"] == 200 and ev["eval/length"] == 1000 and ev["eval_det/length"] == 1000
+    assert ev["step"] == 200 and ev["eval/length"] == 100 and ev["eval_det/length"] == 100
     assert np.isfinite(ev["eval/reward"]) and np.isfinite(ev["diag/q_error"])
 
 

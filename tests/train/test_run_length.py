@@ -36,6 +36,20 @@ def test_stops_at_total_steps_with_a_final_evaluation(tmp_path, capsys, monkeypa
     assert lines and lines[-1].startswith("progress       435/435 steps (100.0%)"), lines
 
 
+@TOY_GROUP
+def test_episode_length_sets_training_and_evaluation_episodes(tmp_path):
+    """--episode-length 25 halves the toy env's 50-step episodes: the 250 steps of the first chunk
+    end two episodes in each of its 5 envs, each evaluation episode is 25 steps, and the run's
+    config keeps the length, so a resume plays the same episodes."""
+    out = tmp_path / "run"
+    assert run_train("--algo", "sac", *TOY, "--episode-length", "25", "--total-steps", "250", "--out", str(out)) == 0
+    (train,) = records(out)
+    assert train["train/episode_length"] == 25 and train["train/episodes"] == 10
+    (ev,) = records(out, 0, "eval")
+    assert ev["eval/length"] == 25 and ev["eval_det/length"] == 25
+    assert json.loads((out / "config.json").read_text())["train_config"]["episode_length"] == 25
+
+
 def test_call_sizer_aims_at_a_few_seconds():
     sizer = runner.CallSizer(most=100)
     assert sizer.next(50) == 1  # first call: one iteration, whatever the device
