@@ -17,6 +17,8 @@ from opac2_jax.run.flags import HPARAM_FLAGS
 # as hparam.<name> (one value per member), the algorithm's static switches as algo.<name>, the
 # physics overrides as parsed, the device count as devices and the run directory as out.
 _SHOWN_RESOLVED = set(HPARAM_FLAGS) | {"num_q", "variant", "entropy", "physics", "devices", "out", "resume"}
+# What a flag left unset means, for the flags whose None the run resolves per task.
+_UNSET = {"episode_length": "the task's own"}
 
 
 def _hparam_text(value: float | None) -> str:
@@ -26,7 +28,7 @@ def _hparam_text(value: float | None) -> str:
 def config_rows(record: dict[str, Any], run_dir: pathlib.Path) -> list[tuple[str, str]]:
     """(name, value) of every setting of a config.json record, each once and as the run uses it."""
     rows = [("out", str(run_dir))]
-    rows += [(k, str(v)) for k, v in record["train_config"].items()
+    rows += [(k, _UNSET.get(k, str(v)) if v is None else str(v)) for k, v in record["train_config"].items()
              if k not in _SHOWN_RESOLVED and k not in record["algo_config"]]
     physics = ", ".join(f"{k}={v}" for k, v in record["physics"].items())
     rows.append(("physics", physics or "the env's default"))

@@ -45,12 +45,20 @@ def _lanes_metrics(trainer, state, keys, label):
     return {k: np.asarray(v[:, 1]) for k, v in metrics.items()}
 
 
-def lanes_and_evaluator(algo, tasks, seed: int) -> tuple[dict, dict]:
-    """The lanes' metrics of a trained snapshot and the separate evaluator's of the same snapshot and
-    keys. `tasks`: one env (its 2 members) or [(env, members), ...], a packed program."""
+def lanes_trainer(algo, tasks) -> Trainer:
+    """The trainer of `lanes_and_evaluator`. `tasks`: one env (its 2 members) or [(env, members), ...],
+    a packed program."""
     packed = isinstance(tasks, list)
-    trainer = Trainer([TaskBlock(env, n) for env, n in tasks] if packed else tasks, algo,
-                      algo.Config(hidden=(16, 16)), SPEC)
+    return Trainer([TaskBlock(env, n) for env, n in tasks] if packed else tasks, algo,
+                   algo.Config(hidden=(16, 16)), SPEC)
+
+
+def lanes_and_evaluator(algo, tasks, seed: int, trainer: Trainer | None = None) -> tuple[dict, dict]:
+    """The lanes' metrics of a trained snapshot and the separate evaluator's of the same snapshot and
+    keys. `tasks` as `lanes_trainer` takes them; `trainer`: that trainer built already (its programs
+    compiled once for several tests)."""
+    packed = isinstance(tasks, list)
+    trainer = trainer or lanes_trainer(algo, tasks)
     members = sum(n for _, n in tasks) if packed else 2
     state = trainer.init(jax.random.split(jax.random.PRNGKey(seed), members), _hparams(algo, members))
     state, _ = trainer.chunk(state)  # past the start of the updates: a trained snapshot

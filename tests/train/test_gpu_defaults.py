@@ -9,6 +9,7 @@ import json
 import re
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -16,8 +17,8 @@ import envs_mjx
 from envs_mjx.engine import warp_available
 from opac2_jax.algos import ALGORITHMS
 from opac2_jax.training import backend_defaults
-from tests.train._util import MJX, ROOT, comparable, records, run_train
-from tests.train.test_eval_lanes import LENGTH, assert_same_metrics, lanes_and_evaluator
+from tests.train._util import MJX, ROOT, records, run_train
+from tests.train.test_eval_lanes import LENGTH, assert_same_metrics, lanes_and_evaluator, lanes_trainer
 
 ALGO = ALGORITHMS["sac"]
 # Lanes and the separate evaluator compute the same functions of the same keys, but in vmapped calls of
@@ -38,8 +39,16 @@ def _short(name: str):
     return env
 
 
-def test_lanes_give_the_separate_evaluators_metrics_on_pointgoal2():
-    got, want = lanes_and_evaluator(ALGO, _short("PointGoal2"), seed=1)
+@pytest.fixture(scope="module")
+def pointgoal2():
+    """PointGoal2 (20-step episodes) and its lanes trainer, shared so its programs compile once."""
+    env = _short("PointGoal2")
+    return env, lanes_trainer(ALGO, env)
+
+
+def test_lanes_give_the_separate_evaluators_metrics_on_pointgoal2(pointgoal2):
+    env, trainer = pointgoal2
+    got, want = lanes_and_evaluator(ALGO, env, seed=1, trainer=trainer)
     assert_same_metrics(got, want, **TOLERANCE)
     assert_same_metrics({k: got[k] for k in EXACT}, {k: want[k] for k in EXACT}, rtol=1e-6, atol=0)
     assert np.all(got["eval/length"] == LENGTH) and np.all(np.isfinite(got["eval/reward"]))
@@ -51,28 +60,42 @@ def test_packed_lanes_give_each_tasks_metrics_on_real_envs():
     assert_same_metrics({k: got[k] for k in EXACT}, {k: want[k] for k in EXACT}, rtol=1e-6, atol=0)
 
 
-# One PointGoal2 member in lanes, episodes of 100 steps, evaluations every chunk of 100 iterations:
-# the checkpoint at 200 holds the evaluation started there. Short episodes keep the slots few (2:
-# every lane steps in every call, and a CPU pays each lane's full step) and the final drain short.
-LANES_RUN = [*MJX, "--num-seeds", "1", "--episode-length", "100", "--chunk-steps", "200", "--eval-mode", "lanes",
-             "--eval-every", "200", "--eval-episodes", "1", "--checkpoint-every", "200"]
+def _copy(tree):
+    return jax.tree.map(lambda x: jnp.array(x, copy=True), tree)
 
 
-def test_a_lanes_run_of_pointgoal2_resumes_exactly_with_an_evaluation_in_flight(tmp_path):
-    full, part = tmp_path / "full", tmp_path / "part"
-    assert run_train(*LANES_RUN, "--total-steps", "400", "--out", str(full)) == 0
-    assert run_train(*LANES_RUN, "--total-steps", "200", "--out", str(part)) == 0
-    assert run_train("--resume", str(part), "--total-steps", "400", "--no-progress") == 0
-    assert [r["step"] for r in records(full, 0, "eval")] == [200, 400]
-    assert all(r["eval/length"] == 100 for r in records(full, 0, "eval"))
-    for kind in ("metrics", "eval"):
-        assert comparable(records(full, 0, kind)) == comparable(records(part, 0, kind)), kind
-    assert json.loads((part / "timing.json").read_text())["eval_mode"] == "lanes"
-    from opac2_jax.run.build import restore_run
+def test_a_lanes_run_of_pointgoal2_resumes_exactly_with_an_evaluation_in_flight(pointgoal2, tmp_path):
+    """A PointGoal2 run with an evaluation half played is checkpointed and restored into a fresh
+    state; the restored run is the run, leaf for leaf, and goes on as it does: the next chunk gives
+    the same state and finishes the evaluation with the same metrics. (train.py's side of a resume
+    with lanes, the host's records and the drain, is tested on the toy env in test_eval_lanes.py.)"""
+    from opac2_jax.run.build import init_inputs
+    from opac2_jax.training.checkpoint import Checkpointer
 
-    sa, sb = restore_run(full).state, restore_run(part).state
-    for x, y in zip(jax.tree.leaves(sa), jax.tree.leaves(sb), strict=True):
+    _, trainer = pointgoal2
+    keys, hparams = init_inputs([0, 1], [ALGO.HParams()] * 2)
+    state, _ = trainer.chunk(trainer.init(keys, hparams))  # a chunk in: buffers filled, updates begun
+    lanes = trainer.lanes
+    evals, clock = jax.jit(lanes.start)(state.members.evals, state.eval_clock, state.members.train,
+                                        state.members.val_buffer, keys, jnp.int32(10), jnp.int32(0))
+    state = state.replace(members=state.members.replace(evals=evals), eval_clock=clock)
+    state, _ = trainer.chunk(state)  # 10 of the evaluation's 20 steps played
+    assert np.asarray(state.eval_clock.label).tolist()[0] == 10  # the slot is in flight
+    ckpt = Checkpointer(tmp_path, keep=1, with_buffers=True)
+    ckpt.save(state, {"step": int(state.step)})
+    restored, _ = ckpt.restore(trainer.init(keys, hparams))
+    ckpt.close()
+    for x, y in zip(jax.tree.leaves(restored), jax.tree.leaves(state), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    went_on, _ = trainer.chunk(_copy(state))
+    resumed, _ = trainer.chunk(restored)
+    for x, y in zip(jax.tree.leaves(resumed), jax.tree.leaves(went_on), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    collect = jax.jit(lanes.collect)
+    (_, labels_a, got), (_, labels_b, want) = (collect(s.members.evals, s.eval_clock) for s in (resumed, went_on))
+    assert np.asarray(labels_a).tolist() == np.asarray(labels_b).tolist() and 10 in np.asarray(labels_a).tolist()
+    for k, v in want.items():
+        np.testing.assert_array_equal(np.asarray(got[k]), np.asarray(v), err_msg=k)
 
 
 @pytest.mark.skipif(not warp_available(), reason="warp-lang is not installed (pip install -e '.[warp]')")
