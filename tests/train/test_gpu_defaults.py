@@ -18,7 +18,7 @@ from envs_mjx.engine import warp_available
 from opac2_jax.algos import ALGORITHMS
 from opac2_jax.training import backend_defaults
 from tests.train._util import MJX, ROOT, records, run_train
-from tests.train.test_eval_lanes import LENGTH, assert_same_metrics, lanes_and_evaluator, lanes_trainer
+from tests.train.test_eval_lanes import LENGTH, _copy, assert_same_metrics, lanes_and_evaluator, lanes_trainer
 
 ALGO = ALGORITHMS["sac"]
 # Lanes and the separate evaluator compute the same functions of the same keys, but in vmapped calls of
@@ -58,10 +58,6 @@ def test_packed_lanes_give_each_tasks_metrics_on_real_envs():
     got, want = lanes_and_evaluator(ALGO, [(_short("PointGoal2"), 1), (_short("PointPush2"), 1)], seed=2)
     assert_same_metrics(got, want, **TOLERANCE)
     assert_same_metrics({k: got[k] for k in EXACT}, {k: want[k] for k in EXACT}, rtol=1e-6, atol=0)
-
-
-def _copy(tree):
-    return jax.tree.map(lambda x: jnp.array(x, copy=True), tree)
 
 
 def test_a_lanes_run_of_pointgoal2_resumes_exactly_with_an_evaluation_in_flight(pointgoal2, tmp_path):
