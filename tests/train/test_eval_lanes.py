@@ -31,12 +31,17 @@ def _copy(tree):
     return jax.tree.map(lambda x: jnp.array(x, copy=True), tree)
 
 
+def start_slot(trainer, state, keys, label: int, slot: int):
+    """`state` with evaluation slot `slot` started on its members' learners, labelled `label`."""
+    evals, clock = jax.jit(trainer.lanes.start)(state.members.evals, state.eval_clock, state.members.train,
+                                                state.members.val_buffer, keys, jnp.int32(label), jnp.int32(slot))
+    return state.replace(members=state.members.replace(evals=evals), eval_clock=clock)
+
+
 def _lanes_metrics(trainer, state, keys, label):
     """Start a slot on `state`, train LENGTH more iterations (the lanes step along), collect it."""
     m = trainer.lanes
-    evals, clock = jax.jit(m.start)(state.members.evals, state.eval_clock, state.members.train,
-                                    state.members.val_buffer, keys, jnp.int32(label), jnp.int32(1))
-    state = state.replace(members=state.members.replace(evals=evals), eval_clock=clock)
+    state = start_slot(trainer, state, keys, label, slot=1)
     for _ in range(LENGTH // SPEC.chunk_iterations):
         state, _ = trainer.chunk(state)
     clock, labels, metrics = jax.jit(m.collect)(state.members.evals, state.eval_clock)
@@ -97,9 +102,7 @@ def test_lanes_leave_training_as_it_is():
     keys = jax.random.split(jax.random.PRNGKey(3), 2)
     a = with_lanes.init(keys, _hparams(algo, 2))
     b = without.init(keys, _hparams(algo, 2))
-    evals, clock = jax.jit(with_lanes.lanes.start)(a.members.evals, a.eval_clock, a.members.train,
-                                                    a.members.val_buffer, keys, jnp.int32(0), jnp.int32(0))
-    a = a.replace(members=a.members.replace(evals=evals), eval_clock=clock)
+    a = start_slot(with_lanes, a, keys, label=0, slot=0)
     for _ in range(2):
         a, _ = with_lanes.chunk(a)
         b, _ = without.chunk(b)

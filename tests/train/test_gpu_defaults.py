@@ -9,7 +9,6 @@ import json
 import re
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -18,7 +17,8 @@ from envs_mjx.engine import warp_available
 from opac2_jax.algos import ALGORITHMS
 from opac2_jax.training import backend_defaults
 from tests.train._util import MJX, ROOT, records, run_train
-from tests.train.test_eval_lanes import LENGTH, _copy, assert_same_metrics, lanes_and_evaluator, lanes_trainer
+from tests.train.test_eval_lanes import (LENGTH, _copy, assert_same_metrics, lanes_and_evaluator, lanes_trainer,
+                                         start_slot)
 
 ALGO = ALGORITHMS["sac"]
 # Lanes and the separate evaluator compute the same functions of the same keys, but in vmapped calls of
@@ -71,10 +71,7 @@ def test_a_lanes_run_of_pointgoal2_resumes_exactly_with_an_evaluation_in_flight(
     _, trainer = pointgoal2
     keys, hparams = init_inputs([0, 1], [ALGO.HParams()] * 2)
     state, _ = trainer.chunk(trainer.init(keys, hparams))  # a chunk in: buffers filled, updates begun
-    lanes = trainer.lanes
-    evals, clock = jax.jit(lanes.start)(state.members.evals, state.eval_clock, state.members.train,
-                                        state.members.val_buffer, keys, jnp.int32(10), jnp.int32(0))
-    state = state.replace(members=state.members.replace(evals=evals), eval_clock=clock)
+    state = start_slot(trainer, state, keys, label=10, slot=0)
     state, _ = trainer.chunk(state)  # 10 of the evaluation's 20 steps played
     assert np.asarray(state.eval_clock.label).tolist()[0] == 10  # the slot is in flight
     ckpt = Checkpointer(tmp_path, keep=1, with_buffers=True)
@@ -87,7 +84,7 @@ def test_a_lanes_run_of_pointgoal2_resumes_exactly_with_an_evaluation_in_flight(
     resumed, _ = trainer.chunk(restored)
     for x, y in zip(jax.tree.leaves(resumed), jax.tree.leaves(went_on), strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    collect = jax.jit(lanes.collect)
+    collect = jax.jit(trainer.lanes.collect)
     (_, labels_a, got), (_, labels_b, want) = (collect(s.members.evals, s.eval_clock) for s in (resumed, went_on))
     assert np.asarray(labels_a).tolist() == np.asarray(labels_b).tolist() and 10 in np.asarray(labels_a).tolist()
     for k, v in want.items():
