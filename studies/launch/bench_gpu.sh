@@ -2,7 +2,7 @@
 # The GPU measurements of the env and trainer studies, in parts run in the order given, each capped
 # so a slow one cannot take the others' time. JSONs and logs go to $OUT (copy them under results/).
 #   usage: OUT=DIR bash studies/launch/bench_gpu.sh [part...]
-#   parts: smoke engines trainer updates loop goal2 rest stability-episodes fidelity throughput (default: goal2;
+#   parts: smoke engines trainer updates update-flags loop goal2 rest stability-episodes fidelity throughput (default: goal2;
 #   goal2 takes up to 540 s at the default GOAL2_CAP and rest up to 300 s).
 #   smoke: first on every GPU host (studies/trainer/gpu_smoke.py): the README's command, a packed
 #   two-task program, a --matmul-precision tf32 run and a kill-and-resume, SMOKE_STEPS (20000) env
@@ -16,6 +16,11 @@
 #   updates: the update alone, OPAC², SAC and TD3 at 5 and UPDATE_BIG (80) members, fp32 and TF32,
 #   each traced once for its kernels (studies/trainer/update_profile.py), beside the anchor update
 #   (ANCHOR=path of anchor_update.py) in the same job: $OUT/update_profile.json, inside UPDATE_CAP (480) s.
+#   update-flags: OPAC²'s update alone at 5 and UPDATE_BIG (80) members, fp32 and TF32, once under
+#   XLA's defaults (UPDATE_FLAGS_BASE= leaves that out, where the updates part ran in the same job) and
+#   once under each of UPDATE_XLA_FLAGS (a |-separated list of XLA_FLAGS
+#   settings: how XLA picks and tiles its GEMMs), one process each inside FLAGS_CAP (100) s:
+#   $OUT/update_flags_<K>.json, K counting the settings from 0 in that order. The same arithmetic, compiled otherwise.
 #   loop: train.py's loop profiled (studies/trainer/loop_profile.py) on LOOP_ENV (PointPush2) with
 #   LOOP_ALGOS (opac2) at LOOP_ENVS (256) envs x 5 members; with BASE=DIR, a folder holding another
 #   version's opac2_jax and envs_mjx, the same study runs against that version first.
@@ -84,6 +89,16 @@ for part in $PARTS; do
         --budget-s ${UPDATE_BUDGET:-360} --trace /tmp/update_trace --label "5 and ${UPDATE_BIG:-80} members" \
         --out "$OUT/update_profile.json" > "$OUT/update_profile.log" 2>&1
       echo "updates rc $?"; tail -n 14 "$OUT/update_profile.log" ;;
+    update-flags)  # the same update compiled under other XLA GEMM settings (usage above)
+      IFS='|' read -r -a settings <<< "${UPDATE_FLAGS_BASE-|}${UPDATE_XLA_FLAGS:---xla_gpu_enable_triton_gemm=false|--xla_gpu_enable_cublaslt=true|--xla_gpu_exhaustive_tiling_search=true}"
+      for k in "${!settings[@]}"; do
+        flags=${settings[$k]}
+        XLA_FLAGS="$flags" timeout ${FLAGS_CAP:-100} python3 -m studies.trainer.update_profile --algos opac2 \
+          --members 5,${UPDATE_BIG:-80} --updates 300 --precision highest,tf32 --label "XLA_FLAGS=${flags}" \
+          --out "$OUT/update_flags_$k.json" > "$OUT/update_flags_$k.log" 2>&1
+        echo "update-flags $k rc $? (XLA_FLAGS=${flags:-})"
+        python3 -c 'import json, sys; [print(" ", r.get("precision"), r.get("members"), round(r["us_per_update"], 1) if "us_per_update" in r else r.get("error", "")[:90]) for r in json.load(open(sys.argv[1]))["rows"]]' "$OUT/update_flags_$k.json" 2>/dev/null
+      done ;;
     loop)  # where an iteration of the real loop goes, this version and (BASE) another one
       args="--env ${LOOP_ENV:-PointPush2} --algos ${LOOP_ALGOS:-opac2} --members 5 --num-envs ${LOOP_ENVS:-256}"
       if [ -n "${BASE:-}" ]; then
@@ -189,6 +204,6 @@ for part in $PARTS; do
         --out "$OUT/throughput_runs.json"
       echo "throughput summary rc $?"
       tar czf "$OUT/throughput_runs.tgz" --exclude=checkpoints -C runs throughput ;;
-    *) echo "unknown part $part (parts: smoke engines trainer updates loop goal2 rest stability-episodes fidelity throughput)" >&2; exit 2 ;;
+    *) echo "unknown part $part (parts: smoke engines trainer updates update-flags loop goal2 rest stability-episodes fidelity throughput)" >&2; exit 2 ;;
   esac
 done
