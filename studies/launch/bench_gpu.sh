@@ -19,8 +19,10 @@
 #   update-flags: OPAC²'s update alone at 5 and UPDATE_BIG (80) members, fp32 and TF32, once under
 #   XLA's defaults (UPDATE_FLAGS_BASE= leaves that out, where the updates part ran in the same job) and
 #   once under each of UPDATE_XLA_FLAGS (a |-separated list of XLA_FLAGS
-#   settings: how XLA picks and tiles its GEMMs), one process each inside FLAGS_CAP (100) s:
-#   $OUT/update_flags_<K>.json, K counting the settings from 0 in that order. The same arithmetic, compiled otherwise.
+#   settings: how XLA picks and tiles its GEMMs), one process each inside FLAGS_CAP (140) s:
+#   $OUT/update_flags_<K>.json, K counting the settings from 0 in that order. The same arithmetic, compiled otherwise:
+#   under each setting, tests/algos/test_update_reference.py runs on the card inside REF_CAP (50) s
+#   ($OUT/update_flags_<K>_reference.log). Three settings (the defaults and two) fit one 10-minute job.
 #   loop: train.py's loop profiled (studies/trainer/loop_profile.py) on LOOP_ENV (PointPush2) with
 #   LOOP_ALGOS (opac2) at LOOP_ENVS (256) envs x 5 members; with BASE=DIR, a folder holding another
 #   version's opac2_jax and envs_mjx, the same study runs against that version first.
@@ -90,13 +92,18 @@ for part in $PARTS; do
         --out "$OUT/update_profile.json" > "$OUT/update_profile.log" 2>&1
       echo "updates rc $?"; tail -n 14 "$OUT/update_profile.log" ;;
     update-flags)  # the same update compiled under other XLA GEMM settings (usage above)
-      IFS='|' read -r -a settings <<< "${UPDATE_FLAGS_BASE-|}${UPDATE_XLA_FLAGS:---xla_gpu_enable_triton_gemm=false|--xla_gpu_enable_cublaslt=true|--xla_gpu_exhaustive_tiling_search=true}"
+      IFS='|' read -r -a settings <<< "${UPDATE_FLAGS_BASE-|}${UPDATE_XLA_FLAGS:---xla_gpu_enable_triton_gemm=false|--xla_gpu_enable_cublaslt=true}"
+      backend=$(python3 -c 'import jax; print(jax.default_backend())' 2>/dev/null)
       for k in "${!settings[@]}"; do
         flags=${settings[$k]}
-        XLA_FLAGS="$flags" timeout ${FLAGS_CAP:-100} python3 -m studies.trainer.update_profile --algos opac2 \
+        XLA_FLAGS="$flags" timeout ${FLAGS_CAP:-140} python3 -m studies.trainer.update_profile --algos opac2 \
           --members 5,${UPDATE_BIG:-80} --updates 300 --precision highest,tf32 --label "XLA_FLAGS=${flags}" \
           --out "$OUT/update_flags_$k.json" > "$OUT/update_flags_$k.log" 2>&1
         echo "update-flags $k rc $? (XLA_FLAGS=${flags:-})"
+        # The fp32 updates under the same setting against the fixture of tests/algos/test_update_reference.py.
+        XLA_FLAGS="$flags" JAX_PLATFORMS=$backend timeout ${REF_CAP:-50} python3 -m pytest -q -n 0 -p no:cacheprovider \
+          tests/algos/test_update_reference.py > "$OUT/update_flags_${k}_reference.log" 2>&1
+        echo "  fp32 updates against the reference fixture: rc $? ($(tail -n 1 "$OUT/update_flags_${k}_reference.log"))"
         python3 -c 'import json, sys; [print(" ", r.get("precision"), r.get("members"), round(r["us_per_update"], 1) if "us_per_update" in r else r.get("error", "")[:90]) for r in json.load(open(sys.argv[1]))["rows"]]' "$OUT/update_flags_$k.json" 2>/dev/null
       done ;;
     loop)  # where an iteration of the real loop goes, this version and (BASE) another one
