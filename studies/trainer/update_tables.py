@@ -59,8 +59,9 @@ def timing_table(rows: Sequence[dict]) -> str:
         verdict = "—" if target is None else f"{target:,.0f}: {'met' if r['us_per_update'] <= target else 'not met'}"
         rate = r.get("gemm_tflop_per_s")
         lines.append((r["algo"], r["members"], r["precision"], _us(r["us_per_update"]), verdict,
-                      r.get("launches_per_update", "—"), "—" if rate is None else f"{rate:.1f}"))
-    return _table(("learner", "members", "precision", "µs per update", "target µs", "launches", "GEMM TFLOP/s"), lines)
+                      r.get("launches_per_update", "—"), "—" if rate is None else f"{rate:.1f}", r.get("label", "")))
+    return _table(("learner", "members", "precision", "µs per update", "target µs", "launches", "GEMM TFLOP/s",
+                   "label"), lines)
 
 
 def steps_table(rows: Sequence[dict]) -> str:
@@ -77,7 +78,8 @@ def steps_table(rows: Sequence[dict]) -> str:
 def flags_table(rows: Sequence[dict]) -> str:
     """Each XLA_FLAGS setting's µs per update against XLA's defaults on the same learner, members and
     precision (speed-up > 1: faster than the defaults)."""
-    base = {_key(r): r["us_per_update"] for r in rows if r["xla_flags"] == DEFAULTS}
+    defaults = sorted((r for r in rows if r["xla_flags"] == DEFAULTS), key=lambda r: r.get("label", "").startswith("XLA_FLAGS"))
+    base = {_key(r): r["us_per_update"] for r in defaults}  # the flags job's own defaults row where it has one
     lines = []
     for r in sorted((r for r in rows if r["xla_flags"] != DEFAULTS), key=lambda r: (r["xla_flags"], *_key(r))):
         ref = base.get(_key(r))

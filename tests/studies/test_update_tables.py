@@ -25,7 +25,7 @@ def test_timing_table_gives_each_row_against_opac2s_targets():
     assert "313.9" in _row_line(table, "opac2", "5", "highest") and "150: not met" in _row_line(table, "opac2", "5", "highest")
     assert "600: not met" in _row_line(table, "opac2", "80", "tf32")
     assert "| — |" in _row_line(table, "opac2", "10", "tf32")  # no target at 10 members
-    assert len(table.splitlines()) == 2 + len(rows)
+    assert len(table.splitlines()) == 2 + len(rows) and "| main |" in _row_line(table, "opac2", "5", "highest")
 
 
 def test_flags_table_compares_each_setting_with_the_defaults_of_the_same_card(tmp_path):
@@ -39,6 +39,13 @@ def test_flags_table_compares_each_setting_with_the_defaults_of_the_same_card(tm
     table = update_tables.flags_table(rows)
     line = _row_line(table, "opac2", "80", "highest")
     assert "`--xla_gpu_enable_triton_gemm=false`" in line and "| 2.00x |" in line and "1,888.2" in line
+    # The flags job's own defaults (its label names XLA_FLAGS) are the baseline over another job's.
+    own = json.loads(H100.read_text())
+    for row in own["rows"]:
+        row["label"], row["us_per_update"] = "XLA_FLAGS=", row["us_per_update"] / 4
+    (tmp_path / "update_flags_base.json").write_text(json.dumps(own))
+    rows = update_tables.load([H100, tmp_path / "update_flags_base.json", other])
+    assert "| 0.50x |" in _row_line(update_tables.flags_table(rows), "opac2", "80", "highest")
     assert "triton" not in update_tables.timing_table(rows)  # the timing table is the defaults' alone
 
 
