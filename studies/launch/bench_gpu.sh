@@ -16,13 +16,13 @@
 #   updates: the update alone, OPAC², SAC and TD3 at 5 and UPDATE_BIG (80) members, fp32 and TF32,
 #   each traced once for its kernels (studies/trainer/update_profile.py), beside the anchor update
 #   (ANCHOR=path of anchor_update.py) in the same job: $OUT/update_profile.json, inside UPDATE_CAP (480) s.
-#   update-flags: OPAC²'s update alone at 5 and UPDATE_BIG (80) members, fp32 and TF32, once under
-#   XLA's defaults (UPDATE_FLAGS_BASE= leaves that out, where the updates part ran in the same job) and
-#   once under each of UPDATE_XLA_FLAGS (a |-separated list of XLA_FLAGS
-#   settings: how XLA picks and tiles its GEMMs), one process each inside FLAGS_CAP (140) s:
-#   $OUT/update_flags_<K>.json, K counting the settings from 0 in that order. The same arithmetic, compiled otherwise:
-#   under each setting, tests/algos/test_update_reference.py runs on the card inside REF_CAP (50) s
-#   ($OUT/update_flags_<K>_reference.log). Three settings (the defaults and two) fit one 10-minute job.
+#   update-flags: OPAC²'s update alone at 5 and UPDATE_BIG (80) members, fp32 and TF32, under XLA's
+#   defaults (UPDATE_FLAGS_BASE= leaves them out) and under each setting of UPDATE_XLA_FLAGS (a
+#   |-separated list of XLA_FLAGS values: how XLA picks and tiles its GEMMs), one process each inside
+#   FLAGS_CAP (140) s: $OUT/update_flags_<K>.json, K counting the settings from 0 in that order.
+#   The arithmetic is the same, compiled otherwise: under each setting
+#   tests/algos/test_update_reference.py runs on the card inside REF_CAP (50) s
+#   ($OUT/update_flags_<K>_reference.log). The defaults and two settings fit one 10-minute job.
 #   loop: train.py's loop profiled (studies/trainer/loop_profile.py) on LOOP_ENV (PointPush2) with
 #   LOOP_ALGOS (opac2) at LOOP_ENVS (256) envs x 5 members; with BASE=DIR, a folder holding another
 #   version's opac2_jax and envs_mjx, the same study runs against that version first.

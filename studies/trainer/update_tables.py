@@ -4,8 +4,8 @@ XLA_FLAGS setting against XLA's defaults measured on the same card.
 
     python -m studies.trainer.update_tables $OUT/update_profile.json $OUT/update_flags_*.json
 
-The files of `bench_gpu.sh updates` and `bench_gpu.sh update-flags` are one job's, so their rows
-compare. Rows of other cards are refused: a ratio across cards says nothing.
+The files of `bench_gpu.sh updates` and `bench_gpu.sh update-flags` from one host compare. Files of
+other cards are refused: a ratio across cards says nothing.
 """
 
 from __future__ import annotations
@@ -78,7 +78,8 @@ def steps_table(rows: Sequence[dict]) -> str:
 def flags_table(rows: Sequence[dict]) -> str:
     """Each XLA_FLAGS setting's µs per update against XLA's defaults on the same learner, members and
     precision (speed-up > 1: faster than the defaults)."""
-    defaults = sorted((r for r in rows if r["xla_flags"] == DEFAULTS), key=lambda r: r.get("label", "").startswith("XLA_FLAGS"))
+    defaults = sorted((r for r in rows if r["xla_flags"] == DEFAULTS),
+                      key=lambda r: r.get("label", "").startswith("XLA_FLAGS"))
     base = {_key(r): r["us_per_update"] for r in defaults}  # the flags job's own defaults row where it has one
     lines = []
     for r in sorted((r for r in rows if r["xla_flags"] != DEFAULTS), key=lambda r: (r["xla_flags"], *_key(r))):
