@@ -104,7 +104,7 @@ for part in $PARTS; do
         XLA_FLAGS="$flags" JAX_PLATFORMS=$backend timeout ${REF_CAP:-50} python3 -m pytest -q -n 0 -p no:cacheprovider \
           tests/algos/test_update_reference.py > "$OUT/update_flags_${k}_reference.log" 2>&1
         echo "  fp32 updates against the reference fixture: rc $? ($(tail -n 1 "$OUT/update_flags_${k}_reference.log"))"
-        python3 -c 'import json, sys; [print(" ", r.get("precision"), r.get("members"), round(r["us_per_update"], 1) if "us_per_update" in r else r.get("error", "")[:90]) for r in json.load(open(sys.argv[1]))["rows"]]' "$OUT/update_flags_$k.json" 2>/dev/null
+        python3 -m studies.trainer.update_tables "$OUT/update_flags_$k.json" | tail -n +3
       done ;;
     loop)  # where an iteration of the real loop goes, this version and (BASE) another one
       args="--env ${LOOP_ENV:-PointPush2} --algos ${LOOP_ALGOS:-opac2} --members 5 --num-envs ${LOOP_ENVS:-256}"

@@ -15,6 +15,8 @@ import json
 import pathlib
 from typing import Iterable, Sequence
 
+from opac2_jax.report.tables import markdown_table
+
 # OPAC²'s targets, µs per update of all members on one H100 (fp32 = "highest").
 TARGETS_US = {("highest", 5): 150.0, ("highest", 80): 1000.0, ("tf32", 5): 110.0, ("tf32", 80): 600.0}
 STEPS = ("Q", "V", "pi", "alpha", "target", "noise", "checks", "other", "unnamed", "unmatched")
@@ -27,11 +29,9 @@ def load(paths: Iterable[pathlib.Path]) -> list[dict]:
     rows, cards = [], set()
     for path in paths:
         data = json.loads(pathlib.Path(path).read_text())
-        cards.add(data.get("device_kind", "?"))
-        for row in data["rows"]:
-            if "us_per_update" in row:
-                rows.append({**row, "xla_flags": data.get("xla_flags", "") or DEFAULTS,
-                             "device_kind": data.get("device_kind", "?")})
+        card, flags = data.get("device_kind", "?"), data.get("xla_flags", "") or DEFAULTS
+        cards.add(card)
+        rows += [{**row, "xla_flags": flags, "device_kind": card} for row in data["rows"] if "us_per_update" in row]
     if len(cards) > 1:
         raise ValueError(f"the files come from different cards ({', '.join(sorted(cards))}): compare one card's rows")
     return rows
@@ -42,9 +42,7 @@ def _key(row: dict) -> tuple:
 
 
 def _table(header: Sequence[str], lines: Iterable[Sequence[object]]) -> str:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c) for c in line) + " |" for line in lines]
-    return "\n".join(out)
+    return markdown_table(header, [[str(c) for c in line] for line in lines]).rstrip("\n")
 
 
 def _us(x: float) -> str:
